@@ -1,0 +1,54 @@
+"""Roll out a random policy in an environment and print each episode's true return and its terms.
+
+``python -m envs --env custom_ant --episodes 2`` is the quickest check that an installation
+works; it needs none of the learners.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import defaultdict
+
+import envs
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, as every command of the platform
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog="python -m envs", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--env", default="custom_ant", help="short name (custom_ant, disabled_ant) or Gymnasium id"
+    )
+    parser.add_argument("--episodes", type=int, default=1, help="number of episodes")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    args = parser.parse_args(argv)
+    try:
+        env = envs.make(args.env)
+    except envs.UnknownEnvironmentError as error:
+        parser.error(str(error))
+    env.action_space.seed(args.seed)
+    for episode in range(args.episodes):
+        env.reset(seed=args.seed + episode)
+        total, terms, steps, done = 0.0, defaultdict(float), 0, False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            total += float(reward)
+            steps += 1
+            for key, value in info.items():
+                if key.startswith("reward_"):
+                    terms[key] += value
+            done = terminated or truncated
+        detail = " ".join(f"{k}={v:.2f}" for k, v in terms.items())
+        print(f"episode {episode}: {steps} steps, return {total:.2f} {detail}".rstrip())
+    print(
+        f"{env.spec.id}: observation {env.observation_space.shape}, action {env.action_space.shape}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

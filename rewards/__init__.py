@@ -1,0 +1,1 @@
+"""Reward models and the reward-artifact registry; usable without the learners."""
