@@ -1,0 +1,148 @@
+"""SAC gradient updates per second: this SAC, Stable-Baselines3's, populations, and the floor.
+
+Identical settings for all (obs 111 / act 8 as Custom-Ant, (64, 64) ReLU, batch 256, CPU,
+replay buffer pre-filled with random transitions, only ``update`` timed):
+
+- this SAC, one learner, at 1 and 2 torch threads;
+- Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
+- this SAC with populations of 4 and 8 learners (learner-updates/s), each at its better thread count;
+- the machine's matrix-product rate (a large float32 matmul) and the arithmetic floor of one
+  update it implies (the update's multiply-adds / that rate).
+
+Run: ``python bench/sac.py [--seconds S]``. The last line is one JSON object.
+Stable-Baselines3 is a bench-only dependency (``pip install -e ".[bench]"``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+OBS, ACT, HIDDEN, BATCH = 111, 8, (64, 64), 256
+
+
+def rate(fn, seconds: float, warmup: int = 20) -> float:
+    for _ in range(warmup):
+        fn()
+    count, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        fn()
+        count += 1
+    return count / elapsed
+
+
+def ours(members: int, seconds: float) -> float:
+    from transfer.sac import SAC, SACConfig
+
+    agent = SAC(
+        "custom_ant",
+        list(range(members)),
+        SACConfig(hidden=HIDDEN, batch_size=BATCH, buffer_size=20_000),
+    )
+    rng = np.random.default_rng(0)
+    buf = agent.buffer
+    buf.observations[:] = rng.standard_normal(buf.observations.shape)
+    buf.next_observations[:] = rng.standard_normal(buf.next_observations.shape)
+    buf.actions[:] = rng.uniform(-1, 1, buf.actions.shape)
+    buf.rewards[:] = rng.standard_normal(buf.rewards.shape)
+    buf.size = buf.capacity
+    return members * rate(agent.update, seconds)
+
+
+def stable_baselines3(seconds: float) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import SAC as SB3SAC
+    from stable_baselines3.common.logger import configure
+
+    class Spaces(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (ACT,), np.float32)
+
+    model = SB3SAC("MlpPolicy", Spaces(), batch_size=BATCH, buffer_size=20_000, learning_starts=0,
+                   policy_kwargs={"net_arch": list(HIDDEN)}, device="cpu", seed=0)  # fmt: skip
+    model.set_logger(configure(None, []))
+    rng = np.random.default_rng(0)
+    for _ in range(5_000):
+        model.replay_buffer.add(rng.standard_normal((1, OBS)), rng.standard_normal((1, OBS)),
+                                rng.uniform(-1, 1, (1, ACT)), rng.standard_normal(1), np.zeros(1), [{}])  # fmt: skip
+    return rate(lambda: model.train(gradient_steps=1, batch_size=BATCH), seconds)
+
+
+def matmul_gflops(seconds: float, size: int = 1024) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    return rate(lambda: a @ b, seconds, warmup=3) * 2 * size**3 / 1e9
+
+
+def update_flops() -> float:
+    """Floating-point operations of one SAC update at these sizes (multiply-adds x 2).
+
+    Forward: critics on (s, a), target critics and actor on s', actor and critics on (s, a~):
+    6 critic passes and 2 actor passes. Backward: 2x forward for the two trained critics,
+    1x (input gradients only) for the two critics in the actor loss, 2x for the actor on s.
+    """
+
+    def macs(sizes):  # fmt: skip
+        return sum(a * b for a, b in itertools.pairwise(sizes))
+
+    critic, actor = macs((OBS + ACT, *HIDDEN, 1)), macs((OBS, *HIDDEN, 2 * ACT))
+    forward = 6 * critic + 2 * actor
+    backward = 2 * 2 * critic + 2 * critic + 2 * actor
+    return 2.0 * BATCH * (forward + backward)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=8.0, help="timing window per measurement")
+    args = parser.parse_args()
+    s = args.seconds
+    results: dict[str, float] = {}
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        results[f"ours_{threads}t"] = ours(1, s)
+        results[f"sb3_{threads}t"] = stable_baselines3(s)
+        results[f"matmul_gflops_{threads}t"] = matmul_gflops(s / 4)
+        for members in (4, 8):
+            results[f"population_{members}_{threads}t"] = ours(members, s)
+        print(f"{threads} thread(s): ours {results[f'ours_{threads}t']:.0f} updates/s, "
+              f"SB3 {results[f'sb3_{threads}t']:.0f}, population 4 {results[f'population_4_{threads}t']:.0f} "
+              f"and 8 {results[f'population_8_{threads}t']:.0f} learner-updates/s, "
+              f"matmul {results[f'matmul_gflops_{threads}t']:.1f} GFLOP/s", flush=True)  # fmt: skip
+    best = max((1, 2), key=lambda t: results[f"ours_{t}t"])
+    sb3 = max(results["sb3_1t"], results["sb3_2t"])
+    flops = update_flops()
+    floor = results[f"matmul_gflops_{best}t"] * 1e9 / flops
+    summary = {
+        "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, torch {torch.__version__}",
+        "ours_updates_per_s": round(results[f"ours_{best}t"], 1),
+        "ours_threads": best,
+        "sb3_updates_per_s": round(sb3, 1),
+        "ratio_vs_sb3": round(results[f"ours_{best}t"] / sb3, 2),
+        "population_4_learner_updates_per_s": round(
+            max(results["population_4_1t"], results["population_4_2t"]), 1
+        ),
+        "population_8_learner_updates_per_s": round(
+            max(results["population_8_1t"], results["population_8_2t"]), 1
+        ),
+        "ratio_population_8_vs_sb3": round(
+            max(results["population_8_1t"], results["population_8_2t"]) / sb3, 2
+        ),
+        "update_gflop": round(flops / 1e9, 4),
+        "matmul_gflops": round(results[f"matmul_gflops_{best}t"], 1),
+        "floor_updates_per_s": round(floor, 1),
+        "ours_vs_floor": round(floor / results[f"ours_{best}t"], 2),
+        "raw": {k: round(v, 1) for k, v in results.items()},
+    }
+    print(f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "
+          f"ours is {summary['ours_vs_floor']}x the floor's time")  # fmt: skip
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,152 @@
+"""SAC: gradients against autograd, learning Pendulum, populations, save/load/continue."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rewards import storage
+from transfer.common.networks import forward
+from transfer.common.optim import FlatAdam
+from transfer.policy import Policy, squash
+from transfer.rollouts import evaluate
+from transfer.sac import SAC, SACConfig
+
+
+def small_config(**overrides) -> SACConfig:
+    return SACConfig(
+        **{"learning_starts": 200, "buffer_size": 5_000, "batch_size": 64, **overrides}
+    )
+
+
+def autograd_gradient(agent: SAC, batch, rewards, next_noise, noise) -> torch.Tensor:
+    """The three SAC losses written plainly with autograd, as a reference."""
+    n, b = agent.n, rewards.shape[1]
+    params = agent.params.detach().clone().requires_grad_(True)
+    actor_p, critic_p, log_alpha = params.split(
+        [agent.actor.flat.numel(), agent.critic.flat.numel(), n]
+    )
+    actor = agent.actor.layers(actor_p.view(n, -1))
+    critic = agent.critic.layers(critic_p.view(2 * n, -1))
+    frozen_critic = agent.critic.layers(critic_p.detach().view(2 * n, -1))
+
+    def q(layers, obs, act):
+        x = torch.cat((obs, act), -1)
+        return forward(layers, torch.cat((x, x))).view(2, n, b)
+
+    alpha = log_alpha.detach().exp()[:, None]
+    with torch.no_grad():
+        nxt = squash(*forward(actor, batch.next_observations).chunk(2, -1), next_noise)
+        q_next = q(agent.critic_target.views, batch.next_observations, nxt.action).amin(0)
+        target = rewards + agent.config.gamma * (1 - batch.terminated) * (
+            q_next - alpha * nxt.log_prob
+        )
+    critic_loss = 0.5 * (q(critic, batch.observations, batch.actions) - target).square().mean(
+        -1
+    ).sum(0)
+    pi = squash(*forward(actor, batch.observations).chunk(2, -1), noise)
+    actor_loss = (
+        alpha * pi.log_prob - q(frozen_critic, batch.observations, pi.action).amin(0)
+    ).mean(-1)
+    alpha_loss = -log_alpha * (pi.log_prob.detach() + agent.target_entropy).mean(-1)
+    (critic_loss + actor_loss + alpha_loss).sum().backward()
+    return params.grad
+
+
+@pytest.mark.parametrize("members", [1, 3])
+def test_hand_written_gradients_match_autograd(members: int) -> None:
+    agent = SAC("Pendulum-v1", list(range(members)), small_config(learning_starts=0))
+    agent.learn(300)  # trained a little, so that no gradient is trivially zero
+    batch = agent.buffer.sample(64, agent.rngs)
+    rewards = torch.randn(members, 64)
+    next_noise, noise = agent._noise(64), agent._noise(64)
+    agent.compute_gradients(batch, rewards, next_noise, noise)
+    expected = autograd_gradient(agent, batch, rewards, next_noise, noise)
+    assert expected.abs().max() > 0
+    torch.testing.assert_close(agent.grad, expected, rtol=1e-4, atol=1e-5)
+
+
+def test_flat_adam_matches_torch_adam() -> None:
+    torch.manual_seed(0)
+    start = torch.randn(50)
+    lr = torch.full((50,), 0.01)
+    ours = FlatAdam(start.clone(), lr)
+    reference_param = start.clone().requires_grad_(True)
+    reference = torch.optim.Adam([reference_param], lr=0.01)
+    for _ in range(20):
+        grad = torch.randn(50)
+        ours.step(grad)
+        reference_param.grad = grad.clone()
+        reference.step()
+    torch.testing.assert_close(ours.params, reference_param.detach())
+
+
+def test_sac_learns_pendulum() -> None:
+    torch.set_num_threads(1)
+    agent = SAC("Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000))
+    agent.learn(6_000)
+    returns = evaluate(agent.policy(0), "Pendulum-v1", episodes=10, seed=100)
+    assert returns.mean() >= -300, returns
+
+
+def test_population_members_are_reproducible_from_their_own_seed() -> None:
+    pair = SAC("Pendulum-v1", [0, 1], small_config()).learn(600)
+    again = SAC("Pendulum-v1", [0, 1], small_config()).learn(600)
+    alone = SAC("Pendulum-v1", [1], small_config()).learn(600)
+    torch.testing.assert_close(pair.params, again.params, rtol=0, atol=0)
+    torch.testing.assert_close(pair.actor.flat[1], alone.actor.flat[0], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(pair.critic.flat[[1, 3]], alone.critic.flat, rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(pair.actor.flat[0], pair.actor.flat[1])
+    np.testing.assert_array_equal(
+        pair.buffer.observations[1, :600], alone.buffer.observations[0, :600]
+    )
+
+
+def test_save_load_continue_equals_never_stopping(tmp_path) -> None:
+    agent = SAC("Pendulum-v1", [3, 4], small_config()).learn(400)  # 2 whole 200-step episodes
+    agent.save(tmp_path / "ckpt")
+    agent.learn(300)
+    resumed = SAC.load(tmp_path / "ckpt").learn(300)
+    assert resumed.steps == agent.steps == 700 and resumed.updates == agent.updates
+    torch.testing.assert_close(resumed.params, agent.params, rtol=0, atol=0)
+    torch.testing.assert_close(resumed.critic_target.flat, agent.critic_target.flat, rtol=0, atol=0)
+    np.testing.assert_array_equal(resumed.buffer.rewards[:, :700], agent.buffer.rewards[:, :700])
+
+
+def test_tampered_checkpoint_is_refused(tmp_path) -> None:
+    agent = SAC("Pendulum-v1", [0], small_config()).learn(250)
+    agent.save(tmp_path / "ckpt", with_buffer=False)
+    path = tmp_path / "ckpt" / "sac.safetensors"
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(storage.CorruptFileError, match="sha256"):
+        SAC.load(tmp_path / "ckpt")
+
+
+def test_reward_fn_relabels_every_minibatch() -> None:
+    agent = SAC("Pendulum-v1", [0, 1], small_config())
+    calls = []
+
+    def reward_fn(batch):
+        calls.append(batch.observations.shape)
+        return torch.full(batch.rewards.shape, float(len(calls)))  # changes between calls
+
+    agent.learn(260, reward_fn=reward_fn)
+    assert calls == [(2, 64, 3)] * agent.updates and agent.updates == 60
+    # A constant reward c gives soft Q-values near c / (1 - gamma) minus entropy terms:
+    # with rewards of 60 the critics' values are far above the environment's (negative) returns.
+    batch = agent.buffer.sample(64, agent.rngs)
+    x = torch.cat((batch.observations, batch.actions), -1)
+    assert forward(agent.critic.views, torch.cat((x, x))).mean() > 0
+
+
+def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:
+    agent = SAC("Pendulum-v1", [0], small_config()).learn(300)
+    agent.policy(0).save(tmp_path / "policy")
+    policy = Policy.load(tmp_path / "policy")
+    obs = np.random.default_rng(0).standard_normal((5, 3))
+    expected = agent.act(obs[:1], deterministic=True)[0] * agent.action_scale + agent.action_bias
+    np.testing.assert_allclose(policy(obs[0]), expected, rtol=1e-5, atol=1e-6)
+    assert policy(obs).shape == (5, 1)

@@ -1,0 +1,1 @@
+"""Machinery shared by the learners: networks, buffers, checkpoints, logging."""

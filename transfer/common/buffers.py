@@ -1,0 +1,78 @@
+"""Replay buffer for a population of learners: one ring buffer per member, sampled together."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rewards import storage
+
+FIELDS = ("observations", "actions", "rewards", "next_observations", "terminated")
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A minibatch for N learners: every tensor is (N, batch, ...)."""
+
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    next_observations: torch.Tensor
+    terminated: torch.Tensor
+
+
+class ReplayBuffer:
+    """``members`` ring buffers of ``capacity`` transitions; the stored reward is the env's."""
+
+    def __init__(self, members: int, capacity: int, obs_dim: int, act_dim: int) -> None:
+        self.members, self.capacity = members, capacity
+        self.observations = np.zeros((members, capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((members, capacity, act_dim), dtype=np.float32)
+        self.rewards = np.zeros((members, capacity), dtype=np.float32)
+        self.next_observations = np.zeros((members, capacity, obs_dim), dtype=np.float32)
+        self.terminated = np.zeros((members, capacity), dtype=np.float32)
+        self.position = 0  # members add in lockstep, one transition each per env step
+        self.size = 0
+
+    def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+            next_obs: np.ndarray, terminated: np.ndarray) -> None:  # fmt: skip
+        """Add one transition per member; arrays have a leading (members,) dimension."""
+        i = self.position
+        self.observations[:, i] = obs
+        self.actions[:, i] = actions
+        self.rewards[:, i] = rewards
+        self.next_observations[:, i] = next_obs
+        self.terminated[:, i] = terminated
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int, rngs: Sequence[np.random.Generator],
+               device: torch.device | str = "cpu") -> Batch:  # fmt: skip
+        """Uniform minibatch; member i's indices come from ``rngs[i]`` alone."""
+        index = np.stack([rng.integers(0, self.size, size=batch_size) for rng in rngs])
+        members = np.arange(self.members)[:, None]
+
+        def take(array: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(array[members, index]).to(device, non_blocking=True)
+
+        return Batch(*(take(getattr(self, name)) for name in FIELDS))
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name)[:, : self.size] for name in FIELDS}
+
+    def save(self, path: Path) -> None:
+        tensors = {
+            k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.state_dict().items()
+        }
+        storage.save_tensors(path, tensors, {"position": self.position, "size": self.size})
+
+    def load(self, path: Path) -> None:
+        tensors, meta = storage.load_tensors(path)
+        size = int(meta["size"])
+        for name in FIELDS:
+            getattr(self, name)[:, :size] = tensors[name].numpy()
+        self.position, self.size = int(meta["position"]), size

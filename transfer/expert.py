@@ -1,0 +1,163 @@
+"""Train a SAC expert on the true reward and write its policy and demonstrations.
+
+``python -m transfer.expert --env custom_ant --steps 300000 --out DIR`` trains (checkpointing
+every ``--eval-every`` steps; the same command resumes after a crash or kill), evaluates the
+learning curve, then writes ``DIR/policy.{safetensors,json}``, ``DIR/demos.safetensors`` (whole
+500-step episodes: observations, actions, true rewards, next observations) and
+``DIR/provenance.json`` (command, seed, steps, wall time, machine, returns).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shlex
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rewards import storage
+from transfer import __version__
+from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.rollouts import collect, evaluate
+from transfer.sac import SAC, SACConfig, write_jsonl
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.expert", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--env",
+        type=env_name,
+        default="custom_ant",
+        help="environment (short name or Gymnasium id)",
+    )
+    parser.add_argument("--steps", type=int, default=300_000, help="env steps of SAC training")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory (resumed if it holds a checkpoint)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument(
+        "--eval-every", type=int, default=10_000, help="steps between evaluations and checkpoints"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=int, default=5, help="episodes per learning-curve point"
+    )
+    parser.add_argument(
+        "--demo-episodes", type=int, default=20, help="demonstration episodes to write"
+    )
+    parser.add_argument(
+        "--final-episodes", type=int, default=20, help="episodes of the final evaluation"
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    numeric = {"int": int, "float": float}
+    for f in fields(SACConfig):
+        if f.type in numeric:
+            parser.add_argument(
+                f"--sac.{f.name}",
+                dest=f"sac_{f.name}",
+                type=numeric[f.type],
+                default=f.default,
+                help=f"SAC {f.name}",
+            )
+    return parser
+
+
+def main(args) -> int:
+    if args.steps <= 0 or args.eval_every <= 0:
+        raise UsageError("--steps and --eval-every must be positive")
+    torch.set_num_threads(args.threads)
+    out: Path = args.out
+    checkpoint = out / "checkpoint"
+    curve_path = out / "learning_curve.jsonl"
+    config = SACConfig(
+        **{
+            f.name: getattr(args, f"sac_{f.name}")
+            for f in fields(SACConfig)
+            if hasattr(args, f"sac_{f.name}")
+        }
+    )
+    if (checkpoint / "sac.json").exists():
+        agent = SAC.load(checkpoint)
+        if agent.env_id != SAC.__init__.__globals__["envs"].resolve_env_id(
+            args.env
+        ) or agent.seeds != [args.seed]:
+            raise UsageError(
+                f"{out} holds a run of {agent.env_id} seed {agent.seeds}; use another --out"
+            )
+        print(f"resuming from step {agent.steps}", file=sys.stderr)
+    else:
+        agent = SAC(args.env, [args.seed], config)
+    log = write_jsonl(out / "train.jsonl")
+    wall = (
+        storage.read_json(out / "wall_time.json")["seconds"]
+        if (out / "wall_time.json").exists()
+        else 0.0
+    )
+    while agent.steps < args.steps:
+        started = time.time()
+        agent.learn(
+            min(args.eval_every, args.steps - agent.steps), log=log, progress=not args.no_progress
+        )
+        returns = evaluate(agent.policy(0), args.env, args.eval_episodes, seed=10_000 + agent.steps)
+        with curve_path.open("a") as file:
+            file.write(
+                f'{{"step": {agent.steps}, "return_mean": {returns.mean():.3f}, "return_std": {returns.std():.3f}}}\n'
+            )
+        agent.save(checkpoint)
+        wall += time.time() - started
+        storage.atomic_write_json(out / "wall_time.json", {"seconds": wall})
+        print(
+            f"step {agent.steps}: deterministic return {returns.mean():.1f} +- {returns.std():.1f}",
+            file=sys.stderr,
+        )
+
+    policy = agent.policy(0)
+    meta = {
+        "env_id": agent.env_id,
+        "seed": args.seed,
+        "steps": agent.steps,
+        "project_version": __version__,
+    }
+    policy.save(out / "policy", extra=meta)
+    rng = np.random.default_rng(args.seed)
+    deterministic = evaluate(policy, args.env, args.final_episodes, seed=20_000)
+    stochastic = evaluate(
+        lambda o: policy(o, deterministic=False, rng=rng),
+        args.env,
+        args.final_episodes,
+        seed=20_000,
+    )
+    demos = collect(
+        policy,
+        args.env,
+        args.demo_episodes,
+        seed=30_000,
+        meta={"policy": "policy.safetensors", "deterministic": True},
+    )
+    demos_sha = demos.save(out / "demos.safetensors")
+    storage.atomic_write_json(out / "provenance.json", {
+        "command": "python -m transfer.expert " + shlex.join(sys.argv[1:]),
+        "env_id": agent.env_id, "seed": args.seed, "steps": agent.steps, "sac_config": agent.state()[1]["config"],
+        "wall_time_s": round(wall, 1),
+        "machine": f"{os.cpu_count()} cores, {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, {args.threads} thread(s)",
+        "date": time.strftime("%Y-%m-%d"),
+        "return_deterministic": {"mean": float(deterministic.mean()), "std": float(deterministic.std()), "episodes": args.final_episodes},
+        "return_stochastic": {"mean": float(stochastic.mean()), "std": float(stochastic.std()), "episodes": args.final_episodes},
+        "demos": {"file": "demos.safetensors", "episodes": demos.episodes, "sha256": demos_sha,
+                  "return_mean": float(demos.returns.mean()), "return_std": float(demos.returns.std())},
+    })  # fmt: skip
+    print(f"expert: deterministic {deterministic.mean():.1f} +- {deterministic.std():.1f}, "
+          f"stochastic {stochastic.mean():.1f} +- {stochastic.std():.1f} over {args.final_episodes} episodes; wrote {out}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))

@@ -1,0 +1,108 @@
+"""Rolling out policies: demonstrations (frozen arrays of whole episodes) and evaluation."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import envs
+from rewards import storage
+
+PolicyFn = Callable[[np.ndarray], np.ndarray]
+"""Maps one observation to one action in the environment's bounds."""
+
+DEMO_FIELDS = ("observations", "actions", "rewards", "next_observations")
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """Whole episodes of equal length: arrays are (episodes, steps, ...); rewards are the true ones."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    env_id: str
+    meta: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        episodes, steps = self.rewards.shape
+        for name in DEMO_FIELDS:
+            if getattr(self, name).shape[:2] != (episodes, steps):
+                raise ValueError(
+                    f"demonstrations: {name} has shape {getattr(self, name).shape}, expected ({episodes}, {steps}, ...)"
+                )
+
+    @property
+    def episodes(self) -> int:
+        return self.rewards.shape[0]
+
+    @property
+    def returns(self) -> np.ndarray:
+        return self.rewards.sum(axis=1)
+
+    def save(self, path: Path) -> str:
+        """Write a safetensors file (metadata in its header); returns its sha256."""
+        tensors = {
+            name: torch.from_numpy(np.ascontiguousarray(getattr(self, name), dtype=np.float32))
+            for name in DEMO_FIELDS
+        }
+        return storage.save_tensors(
+            Path(path),
+            tensors,
+            {"format": "transfer.demonstrations/1", "env_id": self.env_id, **self.meta},
+        )
+
+    @classmethod
+    def load(cls, path: Path) -> Demonstrations:
+        tensors, meta = storage.load_tensors(Path(path))
+        if meta.pop("format", None) != "transfer.demonstrations/1" or set(DEMO_FIELDS) - set(
+            tensors
+        ):
+            raise storage.CorruptFileError(f"{path}: not a demonstrations file")
+        env_id = meta.pop("env_id")
+        return cls(*(tensors[name].numpy() for name in DEMO_FIELDS), env_id=env_id, meta=meta)
+
+
+def collect(
+    policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None
+) -> Demonstrations:
+    """Roll out ``episodes`` whole episodes (episode k reset with ``seed + k``)."""
+    env = envs.make(env_name)
+    columns: dict[str, list] = {name: [] for name in DEMO_FIELDS}
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        rows: dict[str, list] = {name: [] for name in DEMO_FIELDS}
+        done = False
+        while not done:
+            action = policy(obs)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            for name, value in zip(DEMO_FIELDS, (obs, action, reward, next_obs), strict=True):
+                rows[name].append(value)
+            obs, done = next_obs, terminated or truncated
+        for name in DEMO_FIELDS:
+            columns[name].append(np.asarray(rows[name], dtype=np.float32))
+    return Demonstrations(
+        *(np.stack(columns[name]) for name in DEMO_FIELDS),
+        env_id=env.spec.id,
+        meta=dict(meta or {}, seed=seed),
+    )
+
+
+def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int) -> np.ndarray:
+    """True undiscounted returns of ``episodes`` episodes (episode k reset with ``seed + k``)."""
+    env = envs.make(env_name)
+    returns = np.zeros(episodes)
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            returns[episode] += reward
+            done = terminated or truncated
+    return returns

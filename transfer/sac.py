@@ -1,0 +1,410 @@
+"""Soft actor-critic for Box action spaces, for one learner or a batched population of seeds.
+
+Haarnoja et al. 2018, with a tanh-Gaussian actor, twin critics with Polyak-averaged targets and a
+fixed or learned entropy temperature. N learners (one per seed), each with its own environment,
+replay buffer, networks and random streams, are trained in one process with every tensor batched
+along a leading dimension; N = 1 is the ordinary case of the same code.
+
+One update, for every learner at once (``SAC.update``):
+
+    y      = r + gamma (1 - done) (min_k Qtarg_k(s', a') - alpha log pi(a'|s')),  a' ~ pi(.|s')
+    L_Q    = 1/2 sum_k mean (Q_k(s, a) - y)^2
+    L_pi   = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)),                        a~ ~ pi(.|s)
+    L_alpha = -mean log_alpha (log pi(a~|s) + target_entropy)
+
+The three gradients are computed together by hand (``compute_gradients``; the actor sees the
+critic before this step's critic update, and L_pi does not move the critics), then one Adam step
+moves every parameter of every learner, which all live in one flat buffer. The reward ``r`` of each sampled minibatch comes from ``reward_fn`` when one is
+given (e.g. a learned reward that ML-IRL changes between calls), else from the environment.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tqdm import tqdm
+
+import envs
+from rewards import storage
+from transfer.common.buffers import Batch, ReplayBuffer
+from transfer.common.networks import FlatMLP, MLPSpec, forward
+from transfer.common.optim import FlatAdam
+from transfer.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, squash
+
+RewardFn = Callable[[Batch], torch.Tensor]
+"""Maps a minibatch to rewards of shape (N, batch)."""
+
+
+@dataclass
+class SACConfig:
+    """SAC settings. Defaults follow the paper's App. B.1 networks with the reference code's rates."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    """hidden layer sizes of the actor and of each critic (ReLU)"""
+    batch_size: int = 256
+    """minibatch size of each gradient update"""
+    actor_lr: float = 1e-3
+    """Adam step size of the actor (the paper's text says 3e-3, its code 1e-3)"""
+    critic_lr: float = 1e-3
+    """Adam step size of the critics"""
+    alpha_lr: float = 1e-3
+    """Adam step size of log(alpha) when the temperature is learned"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.005
+    """Polyak step of the target critics (polyak 0.995 in the reference code)"""
+    alpha: float = 0.2
+    """entropy temperature; the initial value when ``learn_alpha``"""
+    learn_alpha: bool = True
+    """tune alpha towards ``target_entropy`` (the reference code fixes alpha = 0.2)"""
+    target_entropy: float | None = None
+    """entropy target when alpha is learned; default -action_dim"""
+    buffer_size: int = 1_000_000
+    """replay capacity per learner"""
+    learning_starts: int = 5_000
+    """uniform random actions (and no updates) for this many env steps per learner"""
+    updates_per_step: int = 1
+    """gradient updates per env step"""
+    device: str = "cpu"
+    """torch device of the networks ('cuda' for a GPU)"""
+
+
+@dataclass
+class EpisodeStats:
+    """Returns of recently finished episodes, per learner."""
+
+    recent: list[deque] = field(default_factory=list)
+    finished: int = 0
+
+    def mean_recent(self) -> float:
+        values = [v for member in self.recent for v in member]
+        return float(np.mean(values)) if values else float("nan")
+
+
+class SAC:
+    """A population of SAC learners on one environment id, one per seed."""
+
+    def __init__(self, env_id: str, seeds: Sequence[int], config: SACConfig | None = None) -> None:
+        self.config = config = config or SACConfig()
+        self.env_id = envs.resolve_env_id(env_id)
+        self.seeds = [int(s) for s in seeds]
+        self.n = n = len(self.seeds)
+        self.device = torch.device(config.device)
+        self.envs = [envs.make(self.env_id) for _ in self.seeds]
+        space = self.envs[0].action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ValueError(f"{self.env_id}: SAC needs a Box action space, got {space}")
+        self.obs_dim = int(np.prod(self.envs[0].observation_space.shape))
+        self.act_dim = int(np.prod(space.shape))
+        self.action_scale = ((space.high - space.low) / 2).astype(np.float32)
+        self.action_bias = ((space.high + space.low) / 2).astype(np.float32)
+        self.target_entropy = (
+            -float(self.act_dim) if config.target_entropy is None else config.target_entropy
+        )
+
+        # Random streams, one set per learner: member i depends on seeds[i] alone.
+        self.rngs = [np.random.default_rng(seed) for seed in self.seeds]
+        self.torch_gens = [torch.Generator().manual_seed(seed) for seed in self.seeds]
+
+        # Every trained parameter of every learner in one buffer: [actors | critics | log_alpha].
+        hidden = tuple(config.hidden)
+        actor_spec = MLPSpec((self.obs_dim, *hidden, 2 * self.act_dim))
+        critic_spec = MLPSpec((self.obs_dim + self.act_dim, *hidden, 1))
+        sizes = [n * actor_spec.numel, 2 * n * critic_spec.numel, n]
+        self.params = torch.zeros(sum(sizes), device=self.device)
+        self.grad = torch.zeros_like(self.params)
+        actor_p, critic_p, self.log_alpha = self.params.split(sizes)
+        actor_g, critic_g, self.log_alpha_grad = self.grad.split(sizes)
+        self.actor = FlatMLP(actor_spec, actor_p.view(n, -1)).init_(self.torch_gens)
+        self.actor_grad = actor_g.view(n, -1)
+        # critic rows: [critic 1 of each learner | critic 2 of each learner]
+        self.critic = FlatMLP(critic_spec, critic_p.view(2 * n, -1)).init_(
+            [*self.torch_gens, *self.torch_gens]
+        )
+        self.critic_grad = critic_g.view(2 * n, -1)
+        self.critic_target = FlatMLP(critic_spec, self.critic.flat.clone())
+        self.log_alpha.fill_(math.log(config.alpha))
+        lr = torch.cat([torch.full((size,), rate, device=self.device) for size, rate in zip(
+            sizes, (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0), strict=True)])  # fmt: skip
+        self.optimizer = FlatAdam(self.params, lr)
+
+        self.buffer = ReplayBuffer(n, config.buffer_size, self.obs_dim, self.act_dim)
+        self.steps = 0  # env steps taken by each learner
+        self.updates = 0
+        self.stats = EpisodeStats(recent=[deque(maxlen=10) for _ in range(n)])
+        self._episode_seeds = [int(rng.integers(2**31)) for rng in self.rngs]
+        self._obs = np.stack(
+            [env.reset(seed=s)[0] for env, s in zip(self.envs, self._episode_seeds, strict=True)]
+        )
+        self._episode_return = np.zeros(n)
+        self._episode_length = np.zeros(n, dtype=np.int64)
+
+    # ----------------------------------------------------------------------------- acting
+    def _noise(self, batch: int) -> torch.Tensor:
+        noise = torch.stack(
+            [torch.randn(batch, self.act_dim, generator=g) for g in self.torch_gens]
+        )
+        return noise.to(self.device, non_blocking=True)
+
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Actions in [-1, 1] (before rescaling to the env's bounds) for obs of shape (N, obs_dim)."""
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).view(
+            self.n, 1, self.obs_dim
+        )
+        mean, log_std = forward(self.actor.views, x).chunk(2, dim=-1)
+        if deterministic:
+            return torch.tanh(mean).view(self.n, self.act_dim).cpu().numpy()
+        std = torch.exp(LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1))
+        noise = np.stack([rng.standard_normal(self.act_dim) for rng in self.rngs]).astype(
+            np.float32
+        )
+        u = mean.view(self.n, self.act_dim) + std.view(self.n, self.act_dim) * torch.from_numpy(
+            noise
+        ).to(self.device)
+        return torch.tanh(u).cpu().numpy()
+
+    # ----------------------------------------------------------------------------- learning
+    def _critic_input(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(N, B, obs + act) -> (2N, B, obs + act): the same input for both critics."""
+        x = torch.cat((obs, actions), dim=-1)
+        return torch.cat((x, x))
+
+    def update(self, reward_fn: RewardFn | None = None) -> dict[str, torch.Tensor]:
+        """One gradient step of every learner; returns per-learner losses."""
+        cfg = self.config
+        batch = self.buffer.sample(cfg.batch_size, self.rngs, self.device)
+        if reward_fn is None:
+            rewards = batch.rewards
+        else:
+            with torch.no_grad():
+                rewards = reward_fn(batch).detach().to(self.device, torch.float32).view(self.n, -1)
+        metrics = self.compute_gradients(
+            batch, rewards, self._noise(cfg.batch_size), self._noise(cfg.batch_size)
+        )
+        self.optimizer.step(self.grad)
+        self.critic_target.flat.lerp_(self.critic.flat, cfg.tau)
+        self.updates += 1
+        return metrics
+
+    @torch.no_grad()
+    def compute_gradients(self, batch: Batch, rewards: torch.Tensor, next_noise: torch.Tensor,
+                          noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+        """Write d(L_Q + L_pi + L_alpha)/d params into ``self.grad``; return the losses (N,).
+
+        ``next_noise`` draws a' ~ pi(.|s'), ``noise`` draws a~ ~ pi(.|s); both (N, B, act).
+        """
+        n, b, obs_dim = self.n, rewards.shape[1], self.obs_dim
+        alpha = self.log_alpha.exp()[:, None]  # (N, 1)
+
+        # Soft Bellman target (no gradient).
+        out, _ = self.actor.forward(batch.next_observations)
+        nxt = squash(*out.chunk(2, dim=-1), next_noise)
+        q_next, _ = self.critic_target.forward(
+            self._critic_input(batch.next_observations, nxt.action)
+        )
+        soft_value = q_next.view(2, n, b).amin(0) - alpha * nxt.log_prob
+        target = rewards + self.config.gamma * (1.0 - batch.terminated) * soft_value
+
+        # L_Q = 1/2 sum_k mean (Q_k - y)^2  ->  dL/dQ_k = (Q_k - y) / B.
+        q, cache = self.critic.forward(self._critic_input(batch.observations, batch.actions))
+        error = q.view(2, n, b) - target
+        critic_loss = 0.5 * error.square().mean(-1).sum(0)
+        self.critic.backward(cache, (error / b).view(2 * n, b, 1), self.critic_grad)
+
+        # L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)), a~ = tanh(mean + std * noise).
+        out, actor_cache = self.actor.forward(batch.observations)
+        pi = squash(*out.chunk(2, dim=-1), noise)
+        q_pi, critic_cache = self.critic.forward(self._critic_input(batch.observations, pi.action))
+        q_pi = q_pi.view(2, n, b)
+        first_is_min = q_pi[0] <= q_pi[1]
+        actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean(-1)
+        grad_q = torch.stack((first_is_min, ~first_is_min)).to(q_pi.dtype).mul_(-1.0 / b)
+        grad_input = self.critic.backward(critic_cache, grad_q.view(2 * n, b, 1), input_grad=True)
+        grad_action = grad_input[..., obs_dim:].view(2, n, b, self.act_dim).sum(0)
+        a, alpha_b = pi.action, (alpha / b)[..., None]
+        # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
+        grad_u = alpha_b * 2.0 * a + grad_action * (1.0 - a.square())
+        # u depends on log_std through std * noise; log pi has a direct -log_std term.
+        grad_log_std = grad_u * pi.std * noise - alpha_b
+        grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
+        self.actor.backward(actor_cache, torch.cat((grad_u, grad_raw), dim=-1), self.actor_grad)
+
+        # L_alpha = -log_alpha mean(log pi + target_entropy).
+        entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)
+        self.log_alpha_grad.copy_(-entropy_gap)
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha_loss": -self.log_alpha * entropy_gap,
+                "alpha": alpha.view(-1).clone(), "entropy": -pi.log_prob.mean(-1)}  # fmt: skip
+
+    def step_envs(self, random: bool) -> list[tuple[int, float, int]]:
+        """One env step of every learner; returns (member, return, length) of finished episodes."""
+        if random:
+            actions = np.stack([rng.uniform(-1, 1, self.act_dim) for rng in self.rngs]).astype(
+                np.float32
+            )
+        else:
+            actions = self.act(self._obs)
+        env_actions = actions * self.action_scale + self.action_bias
+        next_obs = np.empty_like(self._obs)
+        rewards = np.empty(self.n)
+        terminated = np.zeros(self.n)
+        done = np.zeros(self.n, dtype=bool)
+        finished = []
+        for i, env in enumerate(self.envs):
+            obs, reward, term, trunc, _ = env.step(env_actions[i])
+            next_obs[i], rewards[i], terminated[i], done[i] = obs, reward, term, term or trunc
+            self._episode_return[i] += reward
+            self._episode_length[i] += 1
+        self.buffer.add(self._obs, actions, rewards, next_obs, terminated)
+        self._obs = next_obs
+        for i, env in enumerate(self.envs):
+            if done[i]:
+                finished.append((i, float(self._episode_return[i]), int(self._episode_length[i])))
+                self.stats.recent[i].append(float(self._episode_return[i]))
+                self.stats.finished += 1
+                self._episode_seeds[i] = int(self.rngs[i].integers(2**31))
+                self._obs[i] = env.reset(seed=self._episode_seeds[i])[0]
+                self._episode_return[i], self._episode_length[i] = 0.0, 0
+        self.steps += 1
+        return finished
+
+    def learn(
+        self,
+        steps: int,
+        reward_fn: RewardFn | None = None,
+        *,
+        progress: bool = False,
+        log: Callable[[dict[str, Any]], None] | None = None,
+        log_every: int = 1_000,
+        on_step: Callable[[SAC], None] | None = None,
+    ) -> SAC:
+        """Take ``steps`` more env steps per learner, with ``updates_per_step`` updates after each
+        once ``learning_starts`` steps have passed. Continues from where the last call stopped."""
+        cfg = self.config
+        bar = tqdm(
+            total=steps, disable=not progress, unit="step", dynamic_ncols=True, desc=self.env_id
+        )
+        start, start_updates, last = time.perf_counter(), self.updates, {}
+        for _ in range(steps):
+            warm_up = self.steps < cfg.learning_starts
+            for member, ret, length in self.step_envs(random=warm_up):
+                if log:
+                    log(
+                        {
+                            "event": "episode",
+                            "step": self.steps,
+                            "member": member,
+                            "return": ret,
+                            "length": length,
+                        }
+                    )
+            if not warm_up:
+                for _ in range(cfg.updates_per_step):
+                    last = self.update(reward_fn)
+            if log and self.steps % log_every == 0 and last:
+                elapsed = time.perf_counter() - start
+                log({"event": "train", "step": self.steps, "updates": self.updates,
+                     "updates_per_s": (self.updates - start_updates) / elapsed,
+                     "recent_return": [float(np.mean(r)) if r else None for r in self.stats.recent],
+                     **{k: v.cpu().tolist() for k, v in last.items()}})  # fmt: skip
+            if on_step:
+                on_step(self)
+            bar.update(1)
+            if progress and self.steps % 100 == 0:
+                elapsed = time.perf_counter() - start
+                bar.set_postfix(
+                    updates_s=f"{(self.updates - start_updates) / elapsed:.0f}",
+                    ret=f"{self.stats.mean_recent():.1f}",
+                )
+        bar.close()
+        return self
+
+    # ----------------------------------------------------------------------------- export, save, load
+    def policy(self, member: int = 0) -> Policy:
+        """The actor of one learner as a stand-alone policy."""
+        weights = [
+            tensor[member].detach().cpu().clone() for layer in self.actor.views for tensor in layer
+        ]
+        return Policy(weights, self.actor.spec.sizes, self.action_scale, self.action_bias)
+
+    def state(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        tensors = {"params": self.params, "critic_target": self.critic_target.flat}
+        tensors |= {f"adam_{k}": v for k, v in self.optimizer.state_dict().items()}
+        tensors |= {f"torch_rng_{i}": gen.get_state() for i, gen in enumerate(self.torch_gens)}
+        meta = {
+            "env_id": self.env_id,
+            "seeds": self.seeds,
+            "config": asdict(self.config),
+            "steps": self.steps,
+            "updates": self.updates,
+            "numpy_rng": [rng.bit_generator.state for rng in self.rngs],
+            "episode_seeds": self._episode_seeds,
+            "episodes_finished": self.stats.finished,
+            "recent_returns": [list(r) for r in self.stats.recent],
+        }
+        return tensors, meta
+
+    def save(self, directory: Path, with_buffer: bool = True) -> None:
+        """Write ``sac.safetensors`` + ``sac.json`` (and ``replay_buffer.safetensors``) atomically.
+
+        Resuming restarts the episodes that were in progress from their initial state, so a
+        checkpoint taken at an episode boundary continues exactly as if training never stopped.
+        """
+        directory = Path(directory)
+        tensors, meta = self.state()
+        if with_buffer:
+            self.buffer.save(directory / "replay_buffer.safetensors")
+        meta["tensors_sha256"] = storage.save_tensors(directory / "sac.safetensors", tensors)
+        meta["has_buffer"] = with_buffer
+        storage.atomic_write_json(directory / "sac.json", meta)
+
+    @classmethod
+    def load(cls, directory: Path) -> SAC:
+        directory = Path(directory)
+        meta = storage.read_json(directory / "sac.json")
+        tensors, _ = storage.load_tensors(directory / "sac.safetensors", meta["tensors_sha256"])
+        config = meta["config"]
+        config["hidden"] = tuple(config["hidden"])
+        agent = cls(meta["env_id"], meta["seeds"], SACConfig(**config))
+        agent.params.copy_(tensors["params"])
+        agent.critic_target.flat.copy_(tensors["critic_target"])
+        agent.optimizer.load_state_dict(
+            {k: tensors[f"adam_{k}"] for k in agent.optimizer.state_dict()}
+        )
+        for i, gen in enumerate(agent.torch_gens):
+            gen.set_state(tensors[f"torch_rng_{i}"])
+        for rng, state in zip(agent.rngs, meta["numpy_rng"], strict=True):
+            rng.bit_generator.state = state
+        agent.steps, agent.updates = meta["steps"], meta["updates"]
+        agent.stats.finished = meta["episodes_finished"]
+        for recent, values in zip(agent.stats.recent, meta["recent_returns"], strict=True):
+            recent.extend(values)
+        agent._episode_seeds = list(meta["episode_seeds"])
+        agent._obs = np.stack(
+            [env.reset(seed=s)[0] for env, s in zip(agent.envs, agent._episode_seeds, strict=True)]
+        )
+        if meta.get("has_buffer") and (directory / "replay_buffer.safetensors").exists():
+            agent.buffer.load(directory / "replay_buffer.safetensors")
+        return agent
+
+
+def write_jsonl(path: Path) -> Callable[[dict[str, Any]], None]:
+    """A ``log`` callback appending one JSON object per line (flushed, so a crash loses nothing)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def log(record: dict[str, Any]) -> None:
+        with path.open("a") as file:
+            file.write(json.dumps(record) + "\n")
+
+    return log
