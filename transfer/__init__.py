@@ -1,3 +1,5 @@
 """Learners, pipelines and command lines of the platform, built on ``envs`` and ``rewards``."""
 
-__version__ = "0.1.0"
+from rewards import __version__
+
+__all__ = ["__version__"]

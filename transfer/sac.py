@@ -37,9 +37,9 @@ from tqdm import tqdm
 import envs
 from rewards import storage
 from transfer.common.buffers import Batch, ReplayBuffer
-from transfer.common.networks import FlatMLP, MLPSpec, forward
+from transfer.common.networks import Cache, FlatMLP, MLPSpec, forward
 from transfer.common.optim import FlatAdam
-from transfer.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, squash
+from transfer.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, TanhGaussianSample, squash
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
@@ -206,39 +206,53 @@ class SAC:
         """
         n, b, obs_dim = self.n, rewards.shape[1], self.obs_dim
         alpha = self.log_alpha.exp()[:, None]  # (N, 1)
+        s, s_next = batch.observations, batch.next_observations
+
+        # One actor pass over [s'; s]: a' for the target, a~ for the actor loss.
+        out, actor_cache = self.actor.forward(torch.cat((s_next, s), dim=1))
+        both = squash(*out.chunk(2, dim=-1), torch.cat((next_noise, noise), dim=1))
+        pi = TanhGaussianSample(
+            *(t[:, b:] for t in (both.action, both.log_prob, both.std, both.tanh_raw))
+        )
 
         # Soft Bellman target (no gradient).
-        out, _ = self.actor.forward(batch.next_observations)
-        nxt = squash(*out.chunk(2, dim=-1), next_noise)
-        q_next, _ = self.critic_target.forward(
-            self._critic_input(batch.next_observations, nxt.action)
-        )
-        soft_value = q_next.view(2, n, b).amin(0) - alpha * nxt.log_prob
+        q_next, _ = self.critic_target.forward(self._critic_input(s_next, both.action[:, :b]))
+        soft_value = q_next.view(2, n, b).amin(0) - alpha * both.log_prob[:, :b]
         target = rewards + self.config.gamma * (1.0 - batch.terminated) * soft_value
 
-        # L_Q = 1/2 sum_k mean (Q_k - y)^2  ->  dL/dQ_k = (Q_k - y) / B.
-        q, cache = self.critic.forward(self._critic_input(batch.observations, batch.actions))
-        error = q.view(2, n, b) - target
+        # One critic pass over [(s, a); (s, a~)]: the first half trains the critics,
+        # L_Q = 1/2 sum_k mean (Q_k - y)^2  ->  dL/dQ_k = (Q_k - y) / B,
+        # the second half only carries L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)) to a~.
+        sa = torch.cat(
+            (torch.cat((s, batch.actions), dim=-1), torch.cat((s, pi.action), dim=-1)), dim=1
+        )
+        q, critic_cache = self.critic.forward(torch.cat((sa, sa)))
+        q = q.view(2, n, 2 * b)
+        q_data, q_pi = q[..., :b], q[..., b:]
+        error = q_data - target
         critic_loss = 0.5 * error.square().mean(-1).sum(0)
-        self.critic.backward(cache, (error / b).view(2 * n, b, 1), self.critic_grad)
-
-        # L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)), a~ = tanh(mean + std * noise).
-        out, actor_cache = self.actor.forward(batch.observations)
-        pi = squash(*out.chunk(2, dim=-1), noise)
-        q_pi, critic_cache = self.critic.forward(self._critic_input(batch.observations, pi.action))
-        q_pi = q_pi.view(2, n, b)
-        first_is_min = q_pi[0] <= q_pi[1]
         actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean(-1)
-        grad_q = torch.stack((first_is_min, ~first_is_min)).to(q_pi.dtype).mul_(-1.0 / b)
-        grad_input = self.critic.backward(critic_cache, grad_q.view(2 * n, b, 1), input_grad=True)
+        first_is_min = q_pi[0] <= q_pi[1]
+        grad_q_pi = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(-1.0 / b)
+        grad_q = torch.cat((error / b, grad_q_pi), dim=-1).view(2 * n, 2 * b, 1)
+        grad_input = self.critic.backward(
+            critic_cache,
+            grad_q,
+            self.critic_grad,
+            param_rows=slice(0, b),
+            input_rows=slice(b, None),
+        )
         grad_action = grad_input[..., obs_dim:].view(2, n, b, self.act_dim).sum(0)
+
+        # Through a~ = tanh(u), u = mean + std * noise, to the actor's outputs.
         a, alpha_b = pi.action, (alpha / b)[..., None]
         # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
         grad_u = alpha_b * 2.0 * a + grad_action * (1.0 - a.square())
         # u depends on log_std through std * noise; log pi has a direct -log_std term.
         grad_log_std = grad_u * pi.std * noise - alpha_b
         grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
-        self.actor.backward(actor_cache, torch.cat((grad_u, grad_raw), dim=-1), self.actor_grad)
+        s_rows = Cache([x[:, b:] for x in actor_cache.inputs])  # only a~ carries a gradient
+        self.actor.backward(s_rows, torch.cat((grad_u, grad_raw), dim=-1), self.actor_grad)
 
         # L_alpha = -log_alpha mean(log pi + target_entropy).
         entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)

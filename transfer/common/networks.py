@@ -74,39 +74,41 @@ class FlatMLP:
             offset += a * b
         return list(zip(views[0::2], views[1::2], strict=True))
 
-    def forward(self, x: torch.Tensor, layers: Layers | None = None) -> tuple[torch.Tensor, Cache]:
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, Cache]:
         """x: (count, batch, in) -> (count, batch, out), and the cache for ``backward``."""
-        layers = self.views if layers is None else layers
         inputs = []
-        for i, (weight, bias) in enumerate(layers):
+        for i, (weight, bias) in enumerate(self.views):
             inputs.append(x)
             x = torch.baddbmm(bias, x, weight)
-            if i < len(layers) - 1:
+            if i < len(self.views) - 1:
                 x = torch.relu(x)
         return x, Cache(inputs)
 
     def backward(self, cache: Cache, grad_out: torch.Tensor, grad_flat: torch.Tensor | None = None,
-                 input_grad: bool = False, layers: Layers | None = None) -> torch.Tensor | None:  # fmt: skip
-        """Backpropagate ``grad_out`` (dLoss/doutput).
+                 param_rows: slice = slice(None), input_rows: slice | None = None) -> torch.Tensor | None:  # fmt: skip
+        """Backpropagate ``grad_out`` (dLoss/doutput, (count, batch, out)).
 
-        Writes the parameter gradient into ``grad_flat`` (count, numel) when given; returns
-        dLoss/dinput when ``input_grad``.
+        The parameter gradient, from the batch rows ``param_rows`` only, is written into
+        ``grad_flat`` (count, numel) when given. dLoss/dinput of the rows ``input_rows`` is
+        returned when asked for. Restricting rows lets one pass serve two losses: one that
+        trains these weights and one that only needs gradients through them.
         """
-        layers = self.views if layers is None else layers
         grads: list[torch.Tensor] = []
         g = grad_out
-        for i in range(len(layers) - 1, -1, -1):
+        for i in range(len(self.views) - 1, -1, -1):
+            weight = self.views[i][0]
             x = cache.inputs[i]
             if grad_flat is not None:
-                grads.append(g.sum(1, keepdim=True).flatten(1))
-                grads.append(torch.bmm(x.transpose(1, 2), g).flatten(1))
-            if i > 0 or input_grad:
-                g = torch.bmm(g, layers[i][0].transpose(1, 2))
-                if i > 0:  # x = relu(previous pre-activation): pass gradient where x > 0
-                    g = torch.ops.aten.threshold_backward(g, x, 0.0)
+                g_rows = g[:, param_rows]
+                grads.append(g_rows.sum(1, keepdim=True).flatten(1))
+                grads.append(torch.bmm(x[:, param_rows].transpose(1, 2), g_rows).flatten(1))
+            if i > 0:  # x = relu(previous pre-activation): pass gradient where x > 0
+                g = torch.ops.aten.threshold_backward(torch.bmm(g, weight.transpose(1, 2)), x, 0.0)
+            elif input_rows is not None:
+                g = torch.bmm(g[:, input_rows], weight.transpose(1, 2))
         if grad_flat is not None:
             torch.cat(grads[::-1], dim=1, out=grad_flat)
-        return g if input_grad else None
+        return g if input_rows is not None else None
 
 
 def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,227 @@
+"""The reward-artifact registry: round trips, references, damage, atomicity, concurrency, reuse."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Registry, RegistryError
+from rewards.wrappers import IncompatibleRewardError, LearnedReward
+
+SOURCE = {"id": "Pendulum-v1", "observation_shape": [3], "action_shape": [1]}
+
+
+def net(seed: int = 0, inputs: str = "state") -> RewardNet:
+    return RewardNet(RewardSpec(inputs=inputs, obs_dim=3, act_dim=1, hidden=(16, 16)), seed=seed)
+
+
+def save(registry: Registry, name: str = "pendulum", seed: int = 0, inputs: str = "state"):
+    return registry.save(name, net(seed, inputs), algorithm="ml_irl", config={"lr": 1e-4}, source_env=SOURCE,
+                         iteration=seed, metrics={"correlation": 0.5})  # fmt: skip
+
+
+def test_save_load_round_trip_and_references(tmp_path) -> None:
+    registry = Registry(tmp_path)
+    first, second = save(registry, seed=1), save(registry, seed=2)
+    assert (first.version, second.version) == (1, 2)
+    obs = torch.randn(7, 3)
+    for ref, expected in (
+        ("pendulum@1", first),
+        ("pendulum@2", second),
+        ("pendulum@latest", second),
+        ("pendulum", second),
+    ):
+        loaded = registry.load(ref)
+        assert loaded.version == expected.version
+        torch.testing.assert_close(loaded.net(obs), expected.net(obs), rtol=0, atol=0)
+    meta = registry.metadata("pendulum@1")
+    for key in ("name", "version", "created", "algorithm", "config", "inputs", "obs_indices", "source_env", "spec",
+                "iteration", "metrics", "project_version", "project_commit", "sha256"):  # fmt: skip
+        assert key in meta, key
+    assert meta["spec"]["hidden"] == [16, 16] and meta["inputs"] == "state"
+    assert [m["version"] for m in registry.list()] == [1, 2]
+    assert registry.delete("pendulum@1") == ["pendulum@1"]
+    assert registry.versions("pendulum") == [2]
+    with pytest.raises(RegistryError, match="no version 1"):
+        registry.load("pendulum@1")
+    with pytest.raises(RegistryError, match="no reward named 'other'"):
+        registry.load("other")
+    with pytest.raises(RegistryError, match="bad reward reference"):
+        registry.load("../etc@x")
+
+
+def test_default_location_follows_the_environment_variable(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "here"))
+    assert Registry().root == tmp_path / "here"
+    monkeypatch.delenv("TRANSFER_REWARDS_DIR")
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path / "xdg"))
+    assert Registry().root == tmp_path / "xdg" / "transfer" / "rewards"
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "foreign"])
+def test_damaged_weights_fail_with_a_clear_error(tmp_path, damage: str) -> None:
+    registry = Registry(tmp_path)
+    save(registry)
+    weights = registry.path("pendulum") / "reward.safetensors"
+    data = bytearray(weights.read_bytes())
+    if damage == "flip":
+        data[-1] ^= 0x01
+    elif damage == "truncate":
+        data = data[: len(data) // 2]
+    else:
+        data = bytearray(b"\x80\x04\x95 not a safetensors file, maybe a pickle")
+    weights.write_bytes(bytes(data))
+    with pytest.raises(RegistryError, match=r"damaged.*sha256"):
+        registry.load("pendulum")
+
+
+def test_damaged_metadata_fails_with_a_clear_error(tmp_path) -> None:
+    registry = Registry(tmp_path)
+    save(registry)
+    (registry.path("pendulum") / "reward.json").write_text('{"format": "transfer.reward/1", "trunc')
+    with pytest.raises(Exception, match="not a readable JSON file"):
+        registry.load("pendulum")
+    result = subprocess.run([sys.executable, "-m", "rewards", "--root", str(tmp_path), "show", "pendulum"],
+                            capture_output=True, text=True)  # fmt: skip
+    assert (
+        result.returncode == 2
+        and result.stderr.count("\n") == 1
+        and "Traceback" not in result.stderr
+    )
+
+
+SAVE_FOREVER = """
+import sys
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Registry
+registry = Registry(sys.argv[1])
+net = RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1, hidden=(256, 256)))
+print("ready", flush=True)
+for _ in range(10_000):
+    registry.save("busy", net, algorithm="test", config={}, source_env={"id": "x", "observation_shape": [3], "action_shape": [1]})
+"""
+
+
+def test_a_kill_mid_write_leaves_only_complete_versions(tmp_path) -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-c", SAVE_FOREVER, str(tmp_path)], stdout=subprocess.PIPE, text=True
+    )
+    assert process.stdout.readline().strip() == "ready"
+    time.sleep(1.0)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    registry = Registry(tmp_path)
+    versions = registry.versions("busy")
+    assert len(versions) > 2
+    assert versions == list(range(1, len(versions) + 1))
+    for version in versions:  # every visible version is whole
+        registry.load(f"busy@{version}")
+
+
+def _save_many(root: str, count: int, queue) -> None:
+    registry = Registry(root)
+    queue.put([save(registry, name="shared", seed=i).version for i in range(count)])
+
+
+def test_two_processes_saving_at_once_get_distinct_versions(tmp_path) -> None:
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    workers = [
+        context.Process(target=_save_many, args=(str(tmp_path), 15, queue)) for _ in range(2)
+    ]
+    for worker in workers:
+        worker.start()
+    got = [queue.get(timeout=120) for _ in workers]
+    for worker in workers:
+        worker.join(timeout=60)
+        assert worker.exitcode == 0
+    assert sorted(got[0] + got[1]) == list(range(1, 31))
+    assert Registry(tmp_path).versions("shared") == list(range(1, 31))
+
+
+def test_command_line_list_show_export_import(tmp_path) -> None:
+    root = tmp_path / "registry"
+    save(Registry(root), seed=3)
+
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "rewards", "--root", str(root), *args],
+            capture_output=True,
+            text=True,
+        )
+
+    listed = cli("list")
+    assert listed.returncode == 0 and "pendulum@1" in listed.stdout and "r(s)" in listed.stdout
+    shown = cli("show", "pendulum@1")
+    assert json.loads(shown.stdout)["sha256"] == Registry(root).metadata("pendulum@1")["sha256"]
+    assert cli("export", "pendulum@1", str(tmp_path / "out")).returncode == 0
+    imported = cli("import", str(tmp_path / "out"), "--name", "copy")
+    assert imported.returncode == 0 and "copy@1" in imported.stdout
+    obs = torch.randn(4, 3)
+    torch.testing.assert_close(
+        Registry(root).load("copy").net(obs), Registry(root).load("pendulum").net(obs)
+    )
+    missing = cli("show", "nothing")
+    assert missing.returncode == 2 and "no reward named 'nothing'" in missing.stderr
+
+
+def test_wrapper_swaps_the_reward_and_keeps_the_true_one(tmp_path) -> None:
+    registry = Registry(tmp_path)
+    artifact = save(registry, inputs="state_action")
+    env = LearnedReward(gym.make("Pendulum-v1"), "pendulum", registry)
+    obs, _ = env.reset(seed=0)
+    raw = gym.make("Pendulum-v1")
+    raw.reset(seed=0)
+    for _ in range(5):
+        action = np.array([0.3], dtype=np.float32)
+        with torch.no_grad():
+            expected = float(
+                artifact.net(torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(action))
+            )
+        obs, reward, _, _, info = env.step(action)
+        _, true_reward, *_ = raw.step(action)
+        assert reward == pytest.approx(expected, abs=1e-6)
+        assert info["true_reward"] == pytest.approx(true_reward)
+
+
+def test_wrapper_refuses_an_incompatible_observation_space(tmp_path) -> None:
+    registry = Registry(tmp_path)
+    save(registry)
+    with pytest.raises(IncompatibleRewardError, match=r"shape \(3,\).*\(4,\)"):
+        LearnedReward(gym.make("CartPole-v1"), "pendulum", registry)
+
+
+def test_a_registry_reward_drives_stable_baselines3(tmp_path) -> None:
+    from stable_baselines3 import SAC as SB3SAC
+
+    registry = Registry(tmp_path)
+    artifact = save(registry, seed=5)
+    env = LearnedReward(gym.make("Pendulum-v1"), "pendulum@1", registry)
+    model = SB3SAC("MlpPolicy", env, learning_starts=50, batch_size=32, buffer_size=1_000, seed=0,
+                   policy_kwargs={"net_arch": [16, 16]}, device="cpu")  # fmt: skip
+    model.learn(total_timesteps=120)
+    size = model.replay_buffer.pos
+    stored = model.replay_buffer.rewards[:size, 0]
+    observations = torch.as_tensor(model.replay_buffer.observations[:size, 0])
+    with torch.no_grad():
+        expected = artifact.net(observations).numpy()
+    np.testing.assert_allclose(stored, expected, rtol=1e-5, atol=1e-6)
+    assert np.abs(stored).max() < 10.0  # not the true reward, which reaches about -16 on Pendulum
+
+
+def test_bad_names_are_refused(tmp_path) -> None:
+    with pytest.raises(RegistryError, match="bad reward name"):
+        save(Registry(tmp_path), name="../escape")
+    assert not Path(tmp_path, "..", "escape").exists()

@@ -1,0 +1,305 @@
+"""ML-IRL (Zeng et al. 2022, Alg. 2): maximum-likelihood IRL as one loop over SAC and the reward.
+
+Each iteration k, for every learner of the population at once:
+
+    Policy update:    pi_{k+1} <- a few warm-started SAC steps under r(.; theta_k); every replayed
+                      minibatch is relabelled with the current reward, the buffer is kept.
+    Data sampling I:  expert trajectories tau_E from the demonstrations.
+    Data sampling II: agent trajectories tau_A of pi_{k+1} (the episodes SAC just collected).
+    Gradient:         g_k = h(theta_k; tau_E) - h(theta_k; tau_A),  h = sum_t w_t grad r(s_t)
+    Reward update:    one Adam step along g_k (ascent on the likelihood).
+
+The weights w_t are 1 by default, as in the authors' code (loss = T (mean r(agent) - mean
+r(expert))): with the paper's discounted estimator (eq. 7, w_t = gamma^t, ``estimator_discount``)
+and gamma = 0.99 the last 400 of 500 steps get under 2% of the weight, so the reward would hardly
+see the states where the expert runs at full speed. The reward is r(s) (``reward_inputs="state"``,
+the transferable variant) or r(s, a).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+import envs
+from rewards import nets, storage
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Artifact, Registry
+from transfer.common.buffers import Batch
+from transfer.rollouts import Demonstrations
+from transfer.sac import SAC, SACConfig
+
+
+@dataclass
+class MLIRLConfig:
+    """ML-IRL settings; defaults follow the reference configuration (see README)."""
+
+    iterations: int = 500
+    """reward updates K"""
+    sac_steps: int = 2_500
+    """env steps (each with ``sac.updates_per_step`` SAC updates) per iteration and learner"""
+    agent_episodes: int = 5
+    """agent trajectories per reward gradient (the last ones SAC collected)"""
+    expert_episodes: int = 1
+    """expert trajectories per reward gradient, sampled from the demonstrations"""
+    reward_inputs: str = "state"
+    """'state' for r(s), 'state_action' for r(s, a)"""
+    reward_hidden: tuple[int, ...] = (128, 128)
+    """hidden layers of the reward network (the paper's text says (64, 64))"""
+    reward_lr: float = 1e-4
+    """Adam step size of the reward"""
+    reward_weight_decay: float = 1e-3
+    """L2 penalty of the reward's Adam"""
+    reward_clamp: float | None = 10.0
+    """reward outputs are clamped to [-clamp, clamp]"""
+    estimator_discount: float | None = None
+    """None: undiscounted estimator (the reference code); a gamma: the paper's eq. (7)"""
+    obs_indices: tuple[int, ...] | None = None
+    """observation entries the reward reads (None: all)"""
+    sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
+    """the inner SAC (one random episode first, as in the reference)"""
+
+
+class MLIRL:
+    """ML-IRL on one environment for a population of seeds, each with its own reward."""
+
+    def __init__(
+        self,
+        env_id: str,
+        demos: Demonstrations,
+        seeds: list[int],
+        config: MLIRLConfig | None = None,
+    ) -> None:
+        self.config = cfg = config or MLIRLConfig()
+        self.agent = SAC(env_id, seeds, cfg.sac)
+        self.n = self.agent.n
+        self.horizon = demos.rewards.shape[1]
+        limit = self.agent.envs[0].spec.max_episode_steps
+        if limit != self.horizon:
+            raise ValueError(
+                f"demonstrations have {self.horizon}-step episodes, {self.agent.env_id} has {limit}"
+            )
+        if demos.observations.shape[2] != self.agent.obs_dim:
+            raise ValueError(f"demonstrations have {demos.observations.shape[2]}-dim observations, "
+                             f"{self.agent.env_id} has {self.agent.obs_dim}")  # fmt: skip
+        if cfg.reward_inputs == "state_action" and demos.actions.shape[2] != self.agent.act_dim:
+            raise ValueError(
+                "a state-action reward needs demonstrations with this environment's actions"
+            )
+        if cfg.sac_steps % self.horizon or cfg.sac_steps < cfg.agent_episodes * self.horizon:
+            raise ValueError(
+                f"sac_steps must be a multiple of the episode length {self.horizon} covering agent_episodes"
+            )
+        self.demos = demos
+        self.spec = RewardSpec(inputs=cfg.reward_inputs, obs_dim=self.agent.obs_dim, act_dim=self.agent.act_dim,
+                               obs_indices=cfg.obs_indices, hidden=tuple(cfg.reward_hidden), clamp=cfg.reward_clamp)  # fmt: skip
+        self.rngs = [np.random.default_rng([seed, 1]) for seed in seeds]  # expert sampling
+        per_member = [
+            nets.init_parameters(self.spec, torch.Generator().manual_seed(s * 7919 + 1))
+            for s in seeds
+        ]
+        self.weights = [
+            torch.stack([m[0][i] for m in per_member]).requires_grad_(True)
+            for i in range(len(per_member[0][0]))
+        ]
+        self.biases = [
+            torch.stack([m[1][i] for m in per_member])[:, None].requires_grad_(True)
+            for i in range(len(per_member[0][1]))
+        ]
+        self.optimizer = torch.optim.Adam(
+            [*self.weights, *self.biases], lr=cfg.reward_lr, weight_decay=cfg.reward_weight_decay
+        )
+        discount = cfg.estimator_discount
+        self.time_weights = (
+            torch.ones(self.horizon)
+            if discount is None
+            else discount ** torch.arange(self.horizon, dtype=torch.float32)
+        )
+        self.iteration = 0
+        self.env_steps_per_s = float("nan")
+
+    # ----------------------------------------------------------------------------- the reward
+    def reward(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """Learned rewards of every member: obs (N, ..., obs_dim) -> (N, ...)."""
+        shape = obs.shape[:-1]
+        flat_obs = obs.reshape(self.n, -1, obs.shape[-1])
+        flat_act = None if actions is None else actions.reshape(self.n, -1, actions.shape[-1])
+        return nets.forward(self.spec, self.weights, self.biases, flat_obs, flat_act).reshape(shape)
+
+    def relabel(self, batch: Batch) -> torch.Tensor:
+        """SAC's reward_fn: r(s) of the state each action was taken in (or r(s, a))."""
+        with torch.no_grad():
+            return self.reward(
+                batch.observations, batch.actions if self.spec.inputs == "state_action" else None
+            )
+
+    def reward_net(self, member: int = 0) -> RewardNet:
+        return RewardNet(
+            self.spec, [w[member] for w in self.weights], [b[member, 0] for b in self.biases]
+        )
+
+    # ----------------------------------------------------------------------------- one iteration
+    def _agent_trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last ``agent_episodes`` whole episodes in each member's buffer: obs, actions, true rewards."""
+        buffer, length = self.agent.buffer, self.config.agent_episodes * self.horizon
+        index = (buffer.position - length + np.arange(length)) % buffer.capacity
+        shape = (self.n, self.config.agent_episodes, self.horizon)
+        return (buffer.observations[:, index].reshape(*shape, -1), buffer.actions[:, index].reshape(*shape, -1),
+                buffer.rewards[:, index].reshape(shape))  # fmt: skip
+
+    def _expert_trajectories(self) -> tuple[np.ndarray, np.ndarray]:
+        picks = np.stack(
+            [rng.choice(self.demos.episodes, self.config.expert_episodes) for rng in self.rngs]
+        )
+        return self.demos.observations[picks], self.demos.actions[picks]
+
+    def step(self) -> dict[str, Any]:
+        """One ML-IRL iteration for every member; returns its metrics."""
+        cfg = self.config
+        started = time.perf_counter()
+        self.agent.learn(cfg.sac_steps, reward_fn=self.relabel)
+        sac_time = time.perf_counter() - started
+        agent_obs, agent_act, agent_true = (torch.from_numpy(a) for a in self._agent_trajectories())
+        expert_obs, expert_act = (torch.from_numpy(a) for a in self._expert_trajectories())
+        state_action = self.spec.inputs == "state_action"
+        r_agent = self.reward(agent_obs, agent_act if state_action else None)  # (N, E_a, T)
+        r_expert = self.reward(expert_obs, expert_act if state_action else None)  # (N, E_e, T)
+        # loss = -(h(expert) - h(agent)): Adam descends it, i.e. ascends the likelihood estimate.
+        h_agent = (r_agent * self.time_weights).sum(-1).mean(-1)
+        h_expert = (r_expert * self.time_weights).sum(-1).mean(-1)
+        loss = h_agent - h_expert  # (N,)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        self.optimizer.step()
+        self.iteration += 1
+        with torch.no_grad():
+            learned, true = r_agent.detach().flatten(1), agent_true.flatten(1)
+            correlation = [float(np.corrcoef(learned[i], true[i])[0, 1]) if learned[i].std() > 0 else float("nan")
+                           for i in range(self.n)]  # fmt: skip
+        self.env_steps_per_s = cfg.sac_steps / sac_time
+        return {
+            "iteration": self.iteration,
+            "env_steps": self.agent.steps,
+            "reward_loss": loss.detach().tolist(),
+            "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
+            "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
+            "agent_true_return": agent_true.sum(-1).mean(-1).tolist(),
+            "learned_true_correlation": correlation,
+            "env_steps_per_s": self.env_steps_per_s,
+        }
+
+    def learn(
+        self, iterations: int, *, log=None, progress: bool = False, on_iteration=None
+    ) -> MLIRL:
+        """Run ``iterations`` more iterations (continuing from the last call)."""
+        bar = tqdm(
+            total=iterations,
+            disable=not progress,
+            unit="iter",
+            desc=f"ML-IRL {self.agent.env_id}",
+            dynamic_ncols=True,
+        )
+        for _ in range(iterations):
+            metrics = self.step()
+            if log:
+                log({"event": "ml_irl", **metrics})
+            if on_iteration:
+                on_iteration(self, metrics)
+            bar.update(1)
+            bar.set_postfix(ret=f"{np.mean(metrics['agent_true_return']):.0f}",
+                            corr=f"{np.nanmean(metrics['learned_true_correlation']):.2f}",
+                            sps=f"{self.env_steps_per_s:.0f}")  # fmt: skip
+        bar.close()
+        return self
+
+    # ----------------------------------------------------------------------------- export, save, load
+    def export(
+        self, registry: Registry, name: str, member: int = 0, metrics: dict[str, Any] | None = None
+    ) -> Artifact:
+        env = self.agent.envs[0]
+        source_env = {"id": self.agent.env_id, "observation_shape": list(env.observation_space.shape),
+                      "action_shape": list(env.action_space.shape), "seed": self.agent.seeds[member]}  # fmt: skip
+        config = asdict(self.config)
+        config["demonstrations"] = {
+            "env_id": self.demos.env_id,
+            "episodes": self.demos.episodes,
+            **self.demos.meta,
+        }
+        return registry.save(name, self.reward_net(member), algorithm="ml_irl", config=config, source_env=source_env,
+                             iteration=self.iteration, metrics=metrics)  # fmt: skip
+
+    def save(self, directory: Path, with_buffer: bool = True) -> None:
+        directory = Path(directory)
+        self.agent.save(directory / "sac", with_buffer=with_buffer)
+        tensors = {f"weight_{i}": w for i, w in enumerate(self.weights)} | {
+            f"bias_{i}": b for i, b in enumerate(self.biases)
+        }
+        for key, state in self.optimizer.state_dict()["state"].items():
+            tensors |= {f"adam_{key}_{k}": torch.as_tensor(v) for k, v in state.items()}
+        meta = {
+            "iteration": self.iteration,
+            "config": asdict(self.config),
+            "rngs": [r.bit_generator.state for r in self.rngs],
+        }
+        meta["tensors_sha256"] = storage.save_tensors(directory / "reward.safetensors", tensors)
+        storage.atomic_write_json(directory / "ml_irl.json", meta)
+
+    @classmethod
+    def load(cls, directory: Path, demos: Demonstrations) -> MLIRL:
+        directory = Path(directory)
+        meta = storage.read_json(directory / "ml_irl.json")
+        tensors, _ = storage.load_tensors(directory / "reward.safetensors", meta["tensors_sha256"])
+        config = meta["config"]
+        config["sac"] = SACConfig(**{**config["sac"], "hidden": tuple(config["sac"]["hidden"])})
+        for key in ("reward_hidden", "obs_indices"):
+            config[key] = tuple(config[key]) if config[key] is not None else None
+        agent = SAC.load(directory / "sac")
+        learner = cls(agent.env_id, demos, agent.seeds, MLIRLConfig(**config))
+        learner.agent = agent
+        with torch.no_grad():
+            for i, w in enumerate(learner.weights):
+                w.copy_(tensors[f"weight_{i}"])
+            for i, b in enumerate(learner.biases):
+                b.copy_(tensors[f"bias_{i}"])
+        state = learner.optimizer.state_dict()
+        params = [p for group in state["param_groups"] for p in group["params"]]
+        state["state"] = {p: {k: tensors[f"adam_{p}_{k}"] for k in ("step", "exp_avg", "exp_avg_sq")}
+                          for p in params if f"adam_{p}_step" in tensors}  # fmt: skip
+        learner.optimizer.load_state_dict(state)
+        for rng, s in zip(learner.rngs, meta["rngs"], strict=True):
+            rng.bit_generator.state = s
+        learner.iteration = meta["iteration"]
+        return learner
+
+
+def reward_correlation(
+    net: RewardNet, env_name: str, policy, episodes: int, seed: int
+) -> dict[str, float]:
+    """Pearson correlation of learned and true per-step rewards on fresh (held-out) rollouts."""
+    env = envs.make(env_name)
+    learned, true = [], []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            action = policy(obs)
+            with torch.no_grad():
+                a = torch.as_tensor(action, dtype=torch.float32)
+                learned.append(
+                    float(
+                        net(
+                            torch.as_tensor(obs, dtype=torch.float32),
+                            a if net.spec.inputs == "state_action" else None,
+                        )
+                    )
+                )
+            obs, reward, terminated, truncated, _ = env.step(action)
+            true.append(float(reward))
+            done = terminated or truncated
+    return {"correlation": float(np.corrcoef(learned, true)[0, 1]), "states": len(true)}
