@@ -1,14 +1,15 @@
 """Train a SAC expert on the true reward and write its policy and demonstrations.
 
 ``python -m transfer.expert --env custom_ant --steps 300000 --out DIR`` trains (checkpointing
-every ``--eval-every`` steps; the same command resumes after a crash or kill), evaluates the
-learning curve, then writes ``DIR/policy.{safetensors,json}``, ``DIR/demos.safetensors`` (whole
+every ``--eval-every`` steps, replay buffer included; the same command resumes after a crash or
+kill), records the learning curve, then writes ``DIR/policy.{safetensors,json}``, ``DIR/demos.safetensors`` (whole
 500-step episodes: observations, actions, true rewards, next observations) and
 ``DIR/provenance.json`` (command, seed, steps, wall time, machine, returns).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import shlex
@@ -20,9 +21,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import envs
 from rewards import storage
 from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.rollouts import collect, evaluate
 from transfer.sac import SAC, SACConfig, write_jsonl
 
@@ -75,8 +78,6 @@ def main(args) -> int:
         raise UsageError("--steps and --eval-every must be positive")
     torch.set_num_threads(args.threads)
     out: Path = args.out
-    checkpoint = out / "checkpoint"
-    curve_path = out / "learning_curve.jsonl"
     config = SACConfig(
         **{
             f.name: getattr(args, f"sac_{f.name}")
@@ -84,40 +85,47 @@ def main(args) -> int:
             if hasattr(args, f"sac_{f.name}")
         }
     )
-    if (checkpoint / "sac.json").exists():
-        agent = SAC.load(checkpoint)
-        if agent.env_id != SAC.__init__.__globals__["envs"].resolve_env_id(
-            args.env
-        ) or agent.seeds != [args.seed]:
+    latest = latest_checkpoint(out / "checkpoints")
+    if latest is not None:
+        agent = SAC.load(latest / "sac")
+        progress = storage.read_json(latest / "progress.json")
+        if agent.env_id != envs.resolve_env_id(args.env) or agent.seeds != [args.seed]:
             raise UsageError(
                 f"{out} holds a run of {agent.env_id} seed {agent.seeds}; use another --out"
             )
         print(f"resuming from step {agent.steps}", file=sys.stderr)
     else:
-        agent = SAC(args.env, [args.seed], config)
+        agent, progress = SAC(args.env, [args.seed], config), {"curve": [], "wall_time_s": 0.0}
     log = write_jsonl(out / "train.jsonl")
-    wall = (
-        storage.read_json(out / "wall_time.json")["seconds"]
-        if (out / "wall_time.json").exists()
-        else 0.0
-    )
     while agent.steps < args.steps:
         started = time.time()
         agent.learn(
             min(args.eval_every, args.steps - agent.steps), log=log, progress=not args.no_progress
         )
         returns = evaluate(agent.policy(0), args.env, args.eval_episodes, seed=10_000 + agent.steps)
-        with curve_path.open("a") as file:
-            file.write(
-                f'{{"step": {agent.steps}, "return_mean": {returns.mean():.3f}, "return_std": {returns.std():.3f}}}\n'
-            )
-        agent.save(checkpoint)
-        wall += time.time() - started
-        storage.atomic_write_json(out / "wall_time.json", {"seconds": wall})
+        progress["curve"].append(
+            {
+                "step": agent.steps,
+                "return_mean": float(returns.mean()),
+                "return_std": float(returns.std()),
+            }
+        )
+        progress["wall_time_s"] += time.time() - started
+
+        def write(folder: Path, progress=progress) -> None:
+            agent.save(folder / "sac")
+            storage.atomic_write_json(folder / "progress.json", progress)
+
+        write_checkpoint(out / "checkpoints", f"step-{agent.steps}", write)
+        storage.atomic_write_bytes(
+            out / "learning_curve.jsonl",
+            "".join(json.dumps(p) + "\n" for p in progress["curve"]).encode(),
+        )
         print(
             f"step {agent.steps}: deterministic return {returns.mean():.1f} +- {returns.std():.1f}",
             file=sys.stderr,
         )
+    wall = progress["wall_time_s"]
 
     policy = agent.policy(0)
     meta = {

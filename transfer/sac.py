@@ -369,17 +369,19 @@ class SAC:
         return tensors, meta
 
     def save(self, directory: Path, with_buffer: bool = True) -> None:
-        """Write ``sac.safetensors`` + ``sac.json`` (and ``replay_buffer.safetensors``) atomically.
+        """Write ``sac.safetensors`` (weights, optimizer, random states), ``sac.json`` (the rest,
+        with the hashes) and optionally ``replay_buffer.safetensors``; ``sac.json`` comes last.
+        Use ``transfer.common.checkpoint`` to make a series of them safe against kill -9.
 
         Resuming restarts the episodes that were in progress from their initial state, so a
         checkpoint taken at an episode boundary continues exactly as if training never stopped.
         """
         directory = Path(directory)
         tensors, meta = self.state()
-        if with_buffer:
-            self.buffer.save(directory / "replay_buffer.safetensors")
+        meta["buffer_sha256"] = (
+            self.buffer.save(directory / "replay_buffer.safetensors") if with_buffer else None
+        )
         meta["tensors_sha256"] = storage.save_tensors(directory / "sac.safetensors", tensors)
-        meta["has_buffer"] = with_buffer
         storage.atomic_write_json(directory / "sac.json", meta)
 
     @classmethod
@@ -407,8 +409,8 @@ class SAC:
         agent._obs = np.stack(
             [env.reset(seed=s)[0] for env, s in zip(agent.envs, agent._episode_seeds, strict=True)]
         )
-        if meta.get("has_buffer") and (directory / "replay_buffer.safetensors").exists():
-            agent.buffer.load(directory / "replay_buffer.safetensors")
+        if meta["buffer_sha256"] and (directory / "replay_buffer.safetensors").exists():
+            agent.buffer.load(directory / "replay_buffer.safetensors", meta["buffer_sha256"])
         return agent
 
 

@@ -64,14 +64,15 @@ class ReplayBuffer:
     def state_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name)[:, : self.size] for name in FIELDS}
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path) -> str:
+        """Write the filled part; returns the file's sha256."""
         tensors = {
             k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.state_dict().items()
         }
-        storage.save_tensors(path, tensors, {"position": self.position, "size": self.size})
+        return storage.save_tensors(path, tensors, {"position": self.position, "size": self.size})
 
-    def load(self, path: Path) -> None:
-        tensors, meta = storage.load_tensors(path)
+    def load(self, path: Path, sha256: str | None = None) -> None:
+        tensors, meta = storage.load_tensors(path, sha256)
         size = int(meta["size"])
         for name in FIELDS:
             getattr(self, name)[:, :size] = tensors[name].numpy()
