@@ -37,6 +37,7 @@ def env_name(value: str) -> str:
 def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
     """Parse, call ``main(args)``, and turn ``UsageError`` into a one-line exit 2."""
     args = parser.parse_args(argv)
+    args.prog = parser.prog
     try:
         return main(args) or 0
     except UsageError as error:

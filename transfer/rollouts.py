@@ -69,10 +69,10 @@ class Demonstrations:
         return cls(*(tensors[name].numpy() for name in DEMO_FIELDS), env_id=env_id, meta=meta)
 
 
-def collect(
-    policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None
-) -> Demonstrations:
-    """Roll out ``episodes`` whole episodes (episode k reset with ``seed + k``)."""
+def collect(policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None,
+            recorder=None) -> Demonstrations:  # fmt: skip
+    """Roll out ``episodes`` whole episodes (episode k reset with ``seed + k``); each step also goes
+    to ``recorder`` (a ``transfer.recording.mcap_files.TrajectoryWriter``) when given."""
     env = envs.make(env_name)
     columns: dict[str, list] = {name: [] for name in DEMO_FIELDS}
     for episode in range(episodes):
@@ -81,7 +81,20 @@ def collect(
         done = False
         while not done:
             action = policy(obs)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            if recorder is not None:
+                recorder.write_step(
+                    env,
+                    episode,
+                    len(rows["rewards"]),
+                    obs,
+                    action,
+                    reward,
+                    info,
+                    next_obs,
+                    terminated,
+                    truncated,
+                )
             for name, value in zip(DEMO_FIELDS, (obs, action, reward, next_obs), strict=True):
                 rows[name].append(value)
             obs, done = next_obs, terminated or truncated
@@ -94,15 +107,33 @@ def collect(
     )
 
 
-def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int) -> np.ndarray:
-    """True undiscounted returns of ``episodes`` episodes (episode k reset with ``seed + k``)."""
+def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
+             learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None) -> np.ndarray:  # fmt: skip
+    """True undiscounted returns of ``episodes`` episodes (episode k reset with ``seed + k``);
+    steps (with ``learned_reward(obs, action)`` when given) also go to ``recorder``."""
     env = envs.make(env_name)
     returns = np.zeros(episodes)
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
-        done = False
+        done, step = False, 0
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            action = policy(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            if recorder is not None:
+                learned = learned_reward(obs, action) if learned_reward else None
+                recorder.write_step(
+                    env,
+                    episode,
+                    step,
+                    obs,
+                    action,
+                    reward,
+                    info,
+                    next_obs,
+                    terminated,
+                    truncated,
+                    learned,
+                )
             returns[episode] += reward
-            done = terminated or truncated
+            obs, done, step = next_obs, terminated or truncated, step + 1
     return returns

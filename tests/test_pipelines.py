@@ -1,0 +1,160 @@
+"""The transfer commands end to end at the smoke budget, their resume after kill -9, their errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Registry
+from transfer.pipeline import DEFAULT_DEMOS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture()
+def registry_env(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "registry"))
+    return {**os.environ, "TRANSFER_REWARDS_DIR": str(tmp_path / "registry")}
+
+
+def command(module: str, *args: str, env: dict, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, "--no-progress", *args], capture_output=True, text=True,
+                          env=env, timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
+    for name in (
+        "config.json",
+        "metrics.jsonl",
+        "rewards.json",
+        "results.json",
+        "report.md",
+        "curves.png",
+    ):
+        assert (run_dir / name).is_file(), name
+    for stage in stages:
+        assert (run_dir / "stages" / stage / "done.json").is_file(), stage
+    results = json.loads((run_dir / "results.json").read_text())
+    assert results["kind"] == kind and results["seeds"] == [0, 1]
+    for mode in ("deterministic", "stochastic"):
+        row = results["results"][mode]
+        assert len(row["ml_irl"]["values"]) == len(row["ground_truth"]["values"]) == 2
+    report = (run_dir / "report.md").read_text()
+    assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
+    assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
+    for ref in refs:  # the learned rewards are in the registry, intact
+        assert Registry().load(ref).metadata["algorithm"] == "ml_irl"
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert any(line.get("event") == "ml_irl" for line in lines)
+    assert any(line.get("event") == "evaluation" for line in lines)
+    return results
+
+
+def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
+    assert DEFAULT_DEMOS.exists()
+    result = command("transfer.reward", "--src", "custom_ant", "--dst", "disabled_ant", "--budget", "smoke",
+                     "--out", str(tmp_path / "run"), env=registry_env)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    results = check_run_folder(
+        tmp_path / "run",
+        "reward_transfer",
+        ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"],
+    )
+    assert results["src"] == "transfer/CustomAnt-v0" and results["dst"] == "transfer/DisabledAnt-v0"
+    assert "Reward transfer" in result.stdout
+
+
+def test_data_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
+    result = command(
+        "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "run"), env=registry_env
+    )
+    assert result.returncode == 0, result.stderr
+    results = check_run_folder(
+        tmp_path / "run", "data_transfer", ["1_ml_irl_destination", "2_sac_true_reward"]
+    )
+    assert results["curves"]["ml_irl"], "the ML-IRL policy is evaluated in the destination"
+
+
+def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:
+    run_dir = tmp_path / "run"
+    args = [
+        sys.executable,
+        "-m",
+        "transfer.reward",
+        "--no-progress",
+        "--budget",
+        "smoke",
+        "--out",
+        str(run_dir),
+    ]
+    process = subprocess.Popen(
+        args, env=registry_env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    deadline = time.time() + 120
+    while time.time() < deadline:  # kill it in the middle of the destination SAC
+        if (run_dir / "stages" / "2_sac_learned_reward" / "latest.json").exists():
+            break
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert not (run_dir / "results.json").exists()
+    resumed = command("transfer.reward", "--resume", str(run_dir), env=registry_env)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "1_ml_irl_source: already done" in resumed.stderr
+    check_run_folder(
+        run_dir, "reward_transfer", ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"]
+    )
+    for name in Registry().names():  # one version per seed: the finished stage was not redone
+        assert Registry().versions(name) == [1]
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
+    cases = [
+        (
+            ("transfer.data", "--src", "custom_ant", "--dst", "custom_ant"),
+            "different --src and --dst",
+        ),
+        (("transfer.reward", "--dst", "crippled_ant"), "unknown environment 'crippled_ant'"),
+        (("transfer.reward", "--demos", str(tmp_path / "missing.safetensors")), "no such file"),
+        (("transfer.reward", "--resume", str(tmp_path)), "not a run folder"),
+        (
+            ("transfer.reward", "--set", "ml_irl.nope=1", "--out", str(tmp_path / "x")),
+            "no setting 'nope'",
+        ),
+    ]
+    (tmp_path / "exists").mkdir()
+    (tmp_path / "exists" / "config.json").write_text("{}")
+    cases.append(
+        (("transfer.reward", "--out", str(tmp_path / "exists")), "already exists: pass --resume")
+    )
+    Registry().save("pendulum_reward", RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1)), algorithm="ml_irl",
+                    config={}, source_env={"id": "Pendulum-v1", "observation_shape": [3], "action_shape": [1]})  # fmt: skip
+    cases.append(
+        (
+            ("transfer.reward", "--reward", "pendulum_reward", "--out", str(tmp_path / "y")),
+            "observations of shape (3,)",
+        )
+    )
+    for args, message in cases:
+        result = command(*args, env=registry_env)
+        assert result.returncode == 2, (args, result.stderr)
+        assert message in result.stderr, (args, result.stderr)
+        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr, result.stderr
+    assert not (tmp_path / "y").exists()
+
+
+def test_help_explains_the_commands() -> None:
+    for module in ("transfer.reward", "transfer.data", "transfer.expert"):
+        result = subprocess.run(
+            [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
+        )
+        assert (result.returncode == 0 and "--seeds" in result.stdout) or "--steps" in result.stdout

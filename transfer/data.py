@@ -1,0 +1,57 @@
+"""Data transfer: run ML-IRL directly in the destination on the source's demonstrations.
+
+``python -m transfer.data --src custom_ant --dst disabled_ant`` runs state-only ML-IRL in
+Disabled-Ant with the Custom-Ant expert's demonstrations (the learner never sees a Custom-Ant
+transition), evaluates its policy in the destination with the true reward at regular points,
+trains the ground-truth baseline (SAC on the true reward, same seeds) and writes a report.
+Kill it at any moment and continue with ``--resume RUN_DIR``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from transfer.cli import ArgumentParser, run
+from transfer.pipeline import (
+    Run,
+    add_common_arguments,
+    load_demos,
+    ml_irl_stage,
+    resolve,
+    train_and_evaluate,
+    write_report,
+)
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.data", description=__doc__.split("\n")[0])
+    add_common_arguments(parser)
+    return parser
+
+
+def main(args) -> int:
+    import torch
+
+    config, run_dir = resolve(args, "data_transfer")
+    torch.set_num_threads(config.threads)
+    pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)
+    pipeline.say(
+        f"data transfer {config.src} demos -> ML-IRL in {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
+    )
+    learned = ml_irl_stage(
+        pipeline,
+        "1_ml_irl_destination",
+        config.dst,
+        load_demos(config.demos),
+        evaluate_env=config.dst,
+    )
+    baseline = train_and_evaluate(pipeline, "2_sac_true_reward", config.dst, reward_fn=None)
+    write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "
+                 f"{', '.join(learned['rewards'])}", learned, baseline, {"rewards": learned["rewards"]})  # fmt: skip
+    pipeline.say(f"done: {run_dir / 'report.md'}")
+    print((run_dir / "report.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))

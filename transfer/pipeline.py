@@ -1,0 +1,485 @@
+"""What the two transfer experiments share: budgets, run folders, resumable stages, evaluation, reports.
+
+A run folder holds ``config.json`` (the resolved configuration), ``metrics.jsonl``,
+``stages/*`` (checkpoints and one ``done.json`` per finished stage), ``rewards.json`` (registry
+references of the learned rewards), ``results.json``, ``report.md`` and ``curves.png``. Every
+stage checkpoints as it goes and is skipped once done, so ``--resume RUN_DIR`` continues a run
+killed at any moment without redoing finished work.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import assets
+import envs
+from rewards import nets, storage
+from rewards.registry import Registry, RegistryError
+from rewards.wrappers import IncompatibleRewardError, check_compatible
+from transfer import __version__
+from transfer.cli import ArgumentParser, UsageError, env_name
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.ml_irl import MLIRL, MLIRLConfig
+from transfer.rollouts import Demonstrations, evaluate
+from transfer.sac import SAC, SACConfig, write_jsonl
+
+DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
+
+#: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
+PAPER_TABLE_2 = {"ground_truth": 320.15, "reward_transfer": 187.69, "data_transfer": 221.51}
+
+
+@dataclass
+class Budget:
+    """How much work each stage gets (per seed)."""
+
+    irl_iterations: int
+    sac_steps: int  # per ML-IRL iteration
+    transfer_steps: int  # SAC in the destination (reward transfer and ground truth)
+    eval_every: int  # env steps between evaluations
+    eval_episodes: int
+    irl_eval_every: int  # ML-IRL iterations between evaluations (data transfer)
+    irl_checkpoint_every: int  # ML-IRL iterations between checkpoints (replay buffers included)
+
+
+BUDGETS = {
+    # End to end in well under 3 minutes on 2 cores: used by the tests.
+    "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2, irl_eval_every=1,
+                    irl_checkpoint_every=1),
+    # About an hour on 2 CPU cores for both commands run side by side (README).
+    "quick": Budget(irl_iterations=100, sac_steps=2_500, transfer_steps=150_000, eval_every=15_000, eval_episodes=20,
+                    irl_eval_every=10, irl_checkpoint_every=10),
+    # The reference configuration: 500 iterations of 2,500 steps, 250k transfer steps, evaluated every 5k.
+    "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=5_000, eval_episodes=20,
+                    irl_eval_every=2, irl_checkpoint_every=10),
+}  # fmt: skip
+
+
+@dataclass
+class PipelineConfig:
+    """Everything a transfer run depends on; saved to ``config.json``."""
+
+    kind: str  # "reward_transfer" or "data_transfer"
+    src: str
+    dst: str
+    seeds: list[int]
+    budget: str
+    schedule: Budget
+    demos: str
+    reward: list[str] | None = None  # existing registry reward instead of stage 1 (reward transfer)
+    ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
+    sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
+    threads: int = 1
+
+
+# ---------------------------------------------------------------------------------- config
+def apply_override(config: Any, dotted: str, value: str) -> None:
+    """Set ``a.b.c=value`` on nested dataclasses, parsing ``value`` as JSON when it is JSON."""
+    *path, name = dotted.split(".")
+    target = config
+    for part in path:
+        if not dataclasses.is_dataclass(target) or not hasattr(target, part):
+            raise UsageError(f"--set {dotted}: no setting {part!r}")
+        target = getattr(target, part)
+    if not dataclasses.is_dataclass(target) or name not in {
+        f.name for f in dataclasses.fields(target)
+    }:
+        raise UsageError(f"--set {dotted}: no setting {name!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    current = getattr(target, name)
+    if isinstance(current, tuple) and isinstance(parsed, list):
+        parsed = tuple(parsed)
+    if isinstance(current, float) and isinstance(parsed, int) and not isinstance(parsed, bool):
+        parsed = float(parsed)
+    if current is not None and parsed is not None and type(parsed) is not type(current):
+        raise UsageError(f"--set {dotted}: expected a {type(current).__name__}, got {value!r}")
+    setattr(target, name, parsed)
+
+
+def config_from_json(document: dict[str, Any]) -> PipelineConfig:
+    ml = document["ml_irl"]
+    ml_config = MLIRLConfig(**{**ml, "sac": SACConfig(**{**ml["sac"], "hidden": tuple(ml["sac"]["hidden"])}),
+                               "reward_hidden": tuple(ml["reward_hidden"]),
+                               "obs_indices": tuple(ml["obs_indices"]) if ml["obs_indices"] is not None else None})  # fmt: skip
+    return PipelineConfig(**{**document, "schedule": Budget(**document["schedule"]), "ml_irl": ml_config,
+                             "sac": SACConfig(**{**document["sac"], "hidden": tuple(document["sac"]["hidden"])})})  # fmt: skip
+
+
+def add_common_arguments(parser: ArgumentParser) -> None:
+    parser.add_argument(
+        "--src",
+        type=env_name,
+        default="custom_ant",
+        help="source environment (where the demonstrations come from)",
+    )
+    parser.add_argument(
+        "--dst",
+        type=env_name,
+        default="disabled_ant",
+        help="destination environment (scored with its true reward)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[0, 1],
+        help="seeds, trained together as one population",
+    )
+    parser.add_argument(
+        "--budget",
+        choices=sorted(BUDGETS),
+        default="quick",
+        help="smoke: < 3 min; quick: about an hour; paper: the reference's",
+    )
+    parser.add_argument(
+        "--demos",
+        type=Path,
+        default=DEFAULT_DEMOS,
+        help="expert demonstrations (default: the shipped Custom-Ant expert)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="run folder (default: runs/KIND-SRC-DST-BUDGET)"
+    )
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="continue a run from its folder",
+    )
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override any setting, e.g. ml_irl.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")  # fmt: skip
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
+    """The run's configuration and folder, from the command line or from ``--resume``."""
+    if args.resume is not None:
+        run_dir = args.resume
+        if not (run_dir / "config.json").exists():
+            raise UsageError(f"--resume {run_dir}: not a run folder (no config.json)")
+        config = config_from_json(storage.read_json(run_dir / "config.json"))
+        if config.kind != kind:
+            raise UsageError(f"--resume {run_dir}: that is a {config.kind} run")
+        return config, run_dir
+    if kind == "data_transfer" and envs.resolve_env_id(args.src) == envs.resolve_env_id(args.dst):
+        raise UsageError("data transfer needs different --src and --dst")
+    run_dir = (
+        args.out or Path("runs") / f"{kind.replace('_', '-')}-{args.src}-{args.dst}-{args.budget}"
+    )
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise UsageError(
+            f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
+        )
+    if not Path(args.demos).exists() and not getattr(args, "reward", None):
+        raise UsageError(f"--demos {args.demos}: no such file")
+    schedule = dataclasses.replace(BUDGETS[args.budget])
+    config = PipelineConfig(kind=kind, src=args.src, dst=args.dst, seeds=list(args.seeds), budget=args.budget,
+                            schedule=schedule, demos=str(args.demos), reward=getattr(args, "reward", None),
+                            threads=args.threads)  # fmt: skip
+    config.ml_irl.iterations = schedule.irl_iterations
+    config.ml_irl.sac_steps = schedule.sac_steps
+    if args.budget == "smoke":
+        config.ml_irl.agent_episodes = 1
+        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000)
+        config.sac = SACConfig(learning_starts=500, buffer_size=20_000)
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set {item}: use KEY=VALUE")
+        apply_override(config, key, value)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    storage.atomic_write_json(run_dir / "config.json", asdict(config))
+    return config, run_dir
+
+
+def load_demos(path: str) -> Demonstrations:
+    try:
+        return Demonstrations.load(Path(path))
+    except storage.CorruptFileError as error:
+        raise UsageError(str(error)) from None
+
+
+# ---------------------------------------------------------------------------------- stages
+class Run:
+    """A run folder: stage bookkeeping, metrics log, progress."""
+
+    def __init__(self, config: PipelineConfig, run_dir: Path, progress: bool, prog: str) -> None:
+        self.config, self.dir, self.progress = config, run_dir, progress
+        self.command = shlex.join([*prog.split(), *sys.argv[1:]])
+        self.log = write_jsonl(run_dir / "metrics.jsonl")
+        self.started = time.time()
+        wall = run_dir / "wall_time.json"
+        self.previous_wall_time = storage.read_json(wall)["seconds"] if wall.exists() else 0.0
+
+    def wall_time(self) -> float:
+        """Seconds of work on this run, over every process that worked on it."""
+        total = self.previous_wall_time + time.time() - self.started
+        storage.atomic_write_json(self.dir / "wall_time.json", {"seconds": total})
+        return total
+
+    def stage_dir(self, name: str) -> Path:
+        return self.dir / "stages" / name
+
+    def done(self, name: str) -> dict[str, Any] | None:
+        path = self.stage_dir(name) / "done.json"
+        return storage.read_json(path) if path.exists() else None
+
+    def finish(self, name: str, result: dict[str, Any]) -> dict[str, Any]:
+        storage.atomic_write_json(self.stage_dir(name) / "done.json", result)
+        self.wall_time()
+        return result
+
+    def say(self, message: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
+    """Deterministic and stochastic true returns of every member (mean over ``episodes``)."""
+    det, sto = [], []
+    for member in range(agent.n):
+        policy = agent.policy(member)
+        rng = np.random.default_rng([seed, member])
+        det.append(float(evaluate(policy, env, episodes, seed=seed).mean()))
+        sto.append(
+            float(
+                evaluate(
+                    lambda o, p=policy, r=rng: p(o, deterministic=False, rng=r),
+                    env,
+                    episodes,
+                    seed=seed,
+                ).mean()
+            )
+        )
+    return {"deterministic": det, "stochastic": sto}
+
+
+def batched_reward_fn(net_list: list[nets.RewardNet]) -> Callable:
+    """A SAC reward_fn where member i of the population is trained on ``net_list[i]``."""
+    spec = net_list[0].spec
+    weights = [
+        torch.stack([n.weights[i].detach() for n in net_list])
+        for i in range(len(net_list[0].weights))
+    ]
+    biases = [
+        torch.stack([n.biases[i].detach() for n in net_list])[:, None]
+        for i in range(len(net_list[0].biases))
+    ]
+
+    def reward_fn(batch):
+        actions = batch.actions if spec.inputs == "state_action" else None
+        return nets.forward(spec, weights, biases, batch.observations, actions)
+
+    return reward_fn
+
+
+def train_and_evaluate(
+    run: Run, stage: str, env: str, reward_fn: Callable | None
+) -> dict[str, Any]:
+    """SAC from scratch in ``env`` (learned reward, or true reward when None), evaluated on the
+    true reward every ``eval_every`` steps; resumable at each evaluation point."""
+    if (result := run.done(stage)) is not None:
+        run.say(f"{stage}: already done")
+        return result
+    cfg, schedule = run.config, run.config.schedule
+    folder = run.stage_dir(stage)
+    if (latest := latest_checkpoint(folder)) is not None:
+        agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
+        run.say(f"{stage}: resuming at step {agent.steps}")
+    else:
+        agent, curve = SAC(env, cfg.seeds, cfg.sac), []
+    while agent.steps < schedule.transfer_steps:
+        agent.learn(min(schedule.eval_every, schedule.transfer_steps - agent.steps), reward_fn=reward_fn,
+                    progress=run.progress, log=lambda r: run.log({"stage": stage, **r}))  # fmt: skip
+        point = {
+            "step": agent.steps,
+            **evaluate_members(agent, env, schedule.eval_episodes, seed=1_000_000),
+        }
+        curve.append(point)
+        run.log({"stage": stage, "event": "evaluation", **point})
+
+        def write(checkpoint: Path, curve=curve) -> None:
+            agent.save(checkpoint / "sac")  # buffer included: an exact resume
+            storage.atomic_write_json(checkpoint / "curve.json", curve)
+
+        write_checkpoint(folder, f"step-{agent.steps}", write)
+        run.say(f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
+                f"sto {np.mean(point['stochastic']):.1f}")  # fmt: skip
+    result = run.finish(stage, {"curve": curve, "final": curve[-1]})
+    (latest_checkpoint(folder) / "sac" / "replay_buffer.safetensors").unlink(
+        missing_ok=True
+    )  # large; no longer needed
+    return result
+
+
+def ml_irl_stage(
+    run: Run, stage: str, env: str, demos: Demonstrations, evaluate_env: str | None
+) -> dict[str, Any]:
+    """ML-IRL in ``env`` on ``demos``; checkpointed every iteration; evaluated in ``evaluate_env``."""
+    if (result := run.done(stage)) is not None:
+        run.say(f"{stage}: already done")
+        return result
+    cfg = run.config
+    folder = run.stage_dir(stage)
+    if (latest := latest_checkpoint(folder)) is not None:
+        learner, curve = MLIRL.load(latest, demos), storage.read_json(latest / "curve.json")
+        run.say(f"{stage}: resuming at iteration {learner.iteration}")
+    else:
+        try:
+            learner, curve = MLIRL(env, demos, cfg.seeds, cfg.ml_irl), []
+        except ValueError as error:  # demonstrations or settings that do not fit the environment
+            raise UsageError(str(error)) from None
+
+    def after(learner: MLIRL, metrics: dict[str, Any]) -> None:
+        run.log({"stage": stage, "event": "ml_irl", **metrics})
+        last = learner.iteration == cfg.ml_irl.iterations
+        if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
+            point = {"iteration": learner.iteration, "step": learner.agent.steps,
+                     **evaluate_members(learner.agent, evaluate_env, cfg.schedule.eval_episodes, seed=1_000_000)}  # fmt: skip
+            curve.append(point)
+            run.log({"stage": stage, "event": "evaluation", **point})
+        if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
+
+            def write(checkpoint: Path) -> None:
+                learner.save(checkpoint, with_buffer=not last)
+                storage.atomic_write_json(checkpoint / "curve.json", curve)
+
+            write_checkpoint(folder, f"iteration-{learner.iteration}", write)
+
+    learner.learn(
+        cfg.ml_irl.iterations - learner.iteration, progress=run.progress, on_iteration=after
+    )
+    exported = run.dir / "rewards.json"
+    if exported.exists():  # exported before an interruption: do not store the rewards twice
+        refs = storage.read_json(exported)["rewards"]
+    else:
+        registry = Registry()
+        refs = []
+        for i, seed in enumerate(cfg.seeds):
+            recent = learner.agent.stats.recent[i]
+            metrics = {"agent_true_return": float(recent[-1]) if recent else None}
+            name = f"{cfg.kind}-{envs.resolve_env_id(env).split('/')[-1]}-seed{seed}"
+            refs.append(learner.export(registry, name, member=i, metrics=metrics).ref)
+        storage.atomic_write_json(exported, {"registry": str(registry.root), "rewards": refs})
+    run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
+    return run.finish(
+        stage, {"rewards": refs, "curve": curve, "final": curve[-1] if curve else None}
+    )
+
+
+def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:
+    """Registry rewards checked against the destination's spaces (a clear error if they do not fit)."""
+    env = envs.make(dst)
+    registry = Registry()
+    loaded = []
+    for ref in refs:
+        try:
+            artifact = registry.load(ref)
+            check_compatible(artifact.metadata, env.observation_space, env.action_space)
+        except (RegistryError, IncompatibleRewardError) as error:
+            raise UsageError(str(error)) from None
+        loaded.append(artifact.net)
+    return loaded
+
+
+# ---------------------------------------------------------------------------------- report
+def summarize(values: list[float]) -> dict[str, float]:
+    return {
+        "mean": float(np.mean(values)),
+        "std": float(np.std(values)),
+        "values": list(map(float, values)),
+    }
+
+
+def write_report(
+    run: Run,
+    method: str,
+    method_result: dict[str, Any],
+    baseline: dict[str, Any],
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """results.json, report.md (a Table-2-style table) and curves.png."""
+    cfg = run.config
+    rows = {}
+    for mode in ("deterministic", "stochastic"):
+        ours, truth = method_result["final"][mode], baseline["final"][mode]
+        rows[mode] = {"ml_irl": summarize(ours), "ground_truth": summarize(truth),
+                      "ratio": float(np.mean(ours) / np.mean(truth)) if np.mean(truth) != 0 else float("nan")}  # fmt: skip
+    results = {
+        "kind": cfg.kind, "src": envs.resolve_env_id(cfg.src), "dst": envs.resolve_env_id(cfg.dst), "seeds": cfg.seeds,
+        "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes, "results": rows,
+        "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"],
+                  "ratio": PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]},
+        "curves": {"ml_irl": method_result["curve"], "ground_truth": baseline["curve"]},
+        "wall_time_s": round(run.wall_time(), 1),
+        "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
+        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "command": run.command,
+        **extra,
+    }  # fmt: skip
+    storage.atomic_write_json(run.dir / "results.json", results)
+    title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
+    lines = [
+        f"# {title}: {results['src']} -> {results['dst']}",
+        "",
+        f"Budget `{cfg.budget}`, seeds {cfg.seeds}, true return over {cfg.schedule.eval_episodes} episodes of 500 steps "
+        f"per seed at the end of training; mean +- std over seeds.",
+        "",
+        "| setting | policy | ML-IRL (state-only) | ground-truth SAC | ratio | paper ratio |",
+        "|---|---|---|---|---|---|",
+    ]
+    for mode, row in rows.items():
+        lines.append(f"| {title.lower()} | {mode} | {row['ml_irl']['mean']:.1f} +- {row['ml_irl']['std']:.1f} | "
+                     f"{row['ground_truth']['mean']:.1f} +- {row['ground_truth']['std']:.1f} | {row['ratio']:.2f} | "
+                     f"{results['paper']['ratio']:.2f} ({PAPER_TABLE_2[cfg.kind]} / {PAPER_TABLE_2['ground_truth']}) |")  # fmt: skip
+    lines += ["", f"Method: {method}.", f"Command: `{results['command']}`", f"Machine: {results['machine']}; wall time "
+              f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
+    (run.dir / "report.md").write_text("\n".join(lines) + "\n")
+    plot_curves(run.dir / "curves.png", title, method_result["curve"], baseline["curve"])
+    return results
+
+
+def plot_curves(
+    path: Path, title: str, method_curve: list[dict], baseline_curve: list[dict]
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, mode in zip(axes, ("deterministic", "stochastic"), strict=True):
+        for label, curve, color in (
+            ("ML-IRL", method_curve, "C0"),
+            ("ground-truth SAC", baseline_curve, "C1"),
+        ):
+            if not curve:
+                continue
+            steps = np.array([p["step"] for p in curve])
+            values = np.array([p[mode] for p in curve])
+            ax.plot(steps, values.mean(1), color=color, label=label)
+            ax.fill_between(steps, values.min(1), values.max(1), color=color, alpha=0.2)
+        ax.set_title(f"{title}: {mode} policy")
+        ax.set_xlabel("env steps in the destination")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("true return (500 steps)")
+    axes[0].legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,80 @@
+"""Reward transfer: learn a state-only reward in the source, retrain SAC with it in the destination.
+
+``python -m transfer.reward --src custom_ant --dst disabled_ant`` runs, for every seed:
+
+1. expert demonstrations in the source (the shipped Custom-Ant expert, or ``--demos``);
+2. state-only ML-IRL in the source, exported to the reward registry (or ``--reward NAME``);
+3. a fresh SAC in the destination trained on that learned reward only;
+4. evaluation in the destination with the true reward (deterministic and stochastic policy,
+   ``schedule.eval_episodes`` episodes of 500 steps, every ``schedule.eval_every`` steps);
+5. the ground-truth baseline: SAC in the destination on the true reward, same budget and seeds;
+6. a report (results.json, report.md, curves.png) in the run folder.
+
+Kill it at any moment and continue with ``--resume RUN_DIR``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from transfer.cli import ArgumentParser, run
+from transfer.pipeline import (
+    Run,
+    add_common_arguments,
+    batched_reward_fn,
+    load_demos,
+    load_rewards,
+    ml_irl_stage,
+    resolve,
+    train_and_evaluate,
+    write_report,
+)
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.reward", description=__doc__.split("\n")[0],
+                            epilog="Budgets and every setting: see README (Transfer experiments).")  # fmt: skip
+    add_common_arguments(parser)
+    parser.add_argument("--reward", nargs="+", default=None, metavar="NAME[@VERSION]",
+                        help="registry reward(s) to transfer instead of learning one (one per seed, or one for all)")  # fmt: skip
+    return parser
+
+
+def main(args) -> int:
+    import torch
+
+    if args.reward and args.resume is None:
+        load_rewards(
+            args.reward, args.dst
+        )  # refuse an unusable reward before creating the run folder
+    config, run_dir = resolve(args, "reward_transfer")
+    torch.set_num_threads(config.threads)
+    pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)
+    pipeline.say(
+        f"reward transfer {config.src} -> {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
+    )
+    if config.reward:
+        refs = config.reward if isinstance(config.reward, list) else [config.reward]
+        refs = refs * len(config.seeds) if len(refs) == 1 else refs
+        method = f"registry reward(s) {', '.join(refs)}"
+    else:
+        if config.ml_irl.reward_inputs != "state":
+            pipeline.say("note: a state-action reward is being transferred")
+        learned = ml_irl_stage(
+            pipeline, "1_ml_irl_source", config.src, load_demos(config.demos), evaluate_env=None
+        )
+        refs = learned["rewards"]
+        method = f"state-only ML-IRL in {config.src}, rewards {', '.join(refs)}"
+    rewards = load_rewards(refs, config.dst)
+    transfer = train_and_evaluate(
+        pipeline, "2_sac_learned_reward", config.dst, batched_reward_fn(rewards)
+    )
+    baseline = train_and_evaluate(pipeline, "3_sac_true_reward", config.dst, reward_fn=None)
+    results = write_report(pipeline, method, transfer, baseline, {"rewards": refs})
+    pipeline.say(f"done: {run_dir / 'report.md'}")
+    print((run_dir / "report.md").read_text())
+    return 0 if results else 1
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
