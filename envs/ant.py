@@ -41,6 +41,16 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 )  # fmt: skip
 
 
+def state_reward(obs: np.ndarray) -> np.ndarray:
+    """The part of the true reward that a state alone determines, for observations (..., 111):
+    forward velocity - contact cost - flip penalty (the control cost needs the action).
+    Used to compare learned state-only rewards with the true one on the same states."""
+    obs = np.asarray(obs)
+    contact = CONTACT_COST_WEIGHT * np.square(obs[..., 27:]).sum(-1)
+    flip = np.where(obs[..., 0] < FLIP_HEIGHT, FLIP_PENALTY, 0.0)
+    return obs[..., 13] - contact + flip
+
+
 class AntEnv(MujocoEnv, utils.EzPickle):
     """An AIRL-style ant on a plane; the model file decides which robot it is."""
 

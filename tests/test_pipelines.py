@@ -11,10 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
+import rerun as rr
 
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
 from transfer.pipeline import DEFAULT_DEMOS
+from transfer.recording.mcap_files import read_demonstrations
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,6 +73,23 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     )
     assert results["src"] == "transfer/CustomAnt-v0" and results["dst"] == "transfer/DisabledAnt-v0"
     assert "Reward transfer" in result.stdout
+    stages = tmp_path / "run" / "stages"
+    # Heatmaps of the forming reward on an irl_iteration timeline; agent samples and final episodes in MCAP.
+    chunks = list(rr.chunk.RrdReader(stages / "1_ml_irl_source" / "heatmaps.rrd").stream())
+    iterations = [
+        c
+        for c in chunks
+        if "irl_iteration" in c.timeline_names and c.entity_path.endswith("/learned")
+    ]
+    assert {
+        row for c in iterations for row in c.to_record_batch().column("irl_iteration").to_pylist()
+    } == {1, 2}
+    for episode in (
+        "1_ml_irl_source/samples/iteration-2.mcap",
+        "2_sac_learned_reward/final-episode.mcap",
+    ):
+        demos = read_demonstrations(stages / episode)
+        assert demos.rewards.shape == (1, 500)
 
 
 def test_data_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
@@ -101,7 +120,7 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     )
     deadline = time.time() + 120
     while time.time() < deadline:  # kill it in the middle of the destination SAC
-        if (run_dir / "stages" / "2_sac_learned_reward" / "latest.json").exists():
+        if (run_dir / "stages" / "2_sac_learned_reward" / "checkpoints" / "latest.json").exists():
             break
         time.sleep(0.05)
     os.kill(process.pid, signal.SIGKILL)

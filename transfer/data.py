@@ -45,7 +45,7 @@ def main(args) -> int:
         load_demos(config.demos),
         evaluate_env=config.dst,
     )
-    baseline = train_and_evaluate(pipeline, "2_sac_true_reward", config.dst, reward_fn=None)
+    baseline = train_and_evaluate(pipeline, "2_sac_true_reward", config.dst, rewards=None)
     write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "
                  f"{', '.join(learned['rewards'])}", learned, baseline, {"rewards": learned["rewards"]})  # fmt: skip
     pipeline.say(f"done: {run_dir / 'report.md'}")

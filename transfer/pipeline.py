@@ -22,10 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import rerun as rr
 import torch
 
 import assets
 import envs
+from envs.ant import OBSERVATION_NAMES, state_reward
 from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
@@ -33,6 +35,15 @@ from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, env_name
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.ml_irl import MLIRL, MLIRLConfig
+from transfer.recording.heatmaps import (
+    APP_ID,
+    DEFAULT_PAIRS,
+    Slices,
+    blueprint,
+    log_heatmaps,
+    net_reward,
+)
+from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
 from transfer.rollouts import Demonstrations, evaluate
 from transfer.sac import SAC, SACConfig, write_jsonl
 
@@ -53,18 +64,19 @@ class Budget:
     eval_episodes: int
     irl_eval_every: int  # ML-IRL iterations between evaluations (data transfer)
     irl_checkpoint_every: int  # ML-IRL iterations between checkpoints (replay buffers included)
+    irl_record_every: int = 50  # ML-IRL iterations between MCAP recordings of an agent episode
 
 
 BUDGETS = {
     # End to end in well under 3 minutes on 2 cores: used by the tests.
     "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2, irl_eval_every=1,
-                    irl_checkpoint_every=1),
+                    irl_checkpoint_every=1, irl_record_every=1),
     # About an hour on 2 CPU cores for both commands run side by side (README).
     "quick": Budget(irl_iterations=100, sac_steps=2_500, transfer_steps=150_000, eval_every=15_000, eval_episodes=20,
-                    irl_eval_every=10, irl_checkpoint_every=10),
+                    irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=50),
     # The reference configuration: 500 iterations of 2,500 steps, 250k transfer steps, evaluated every 5k.
     "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=5_000, eval_episodes=20,
-                    irl_eval_every=2, irl_checkpoint_every=10),
+                    irl_eval_every=2, irl_checkpoint_every=10, irl_record_every=100),
 }  # fmt: skip
 
 
@@ -211,9 +223,12 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
 
 
 def load_demos(path: str) -> Demonstrations:
+    """Demonstrations from a safetensors file (``transfer.expert``) or an MCAP recording."""
     try:
+        if Path(path).suffix == ".mcap":
+            return read_demonstrations(Path(path))
         return Demonstrations.load(Path(path))
-    except storage.CorruptFileError as error:
+    except (storage.CorruptFileError, McapFormatError) as error:
         raise UsageError(str(error)) from None
 
 
@@ -291,16 +306,18 @@ def batched_reward_fn(net_list: list[nets.RewardNet]) -> Callable:
 
 
 def train_and_evaluate(
-    run: Run, stage: str, env: str, reward_fn: Callable | None
+    run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
 ) -> dict[str, Any]:
-    """SAC from scratch in ``env`` (learned reward, or true reward when None), evaluated on the
-    true reward every ``eval_every`` steps; resumable at each evaluation point."""
+    """SAC from scratch in ``env`` on learned rewards (member i on ``rewards[i]``) or, when None,
+    on the true reward; evaluated on the true reward every ``eval_every`` steps, resumable at each
+    evaluation point; member 0's last deterministic episode is recorded to ``final-episode.mcap``."""
+    reward_fn = batched_reward_fn(rewards) if rewards else None
     if (result := run.done(stage)) is not None:
         run.say(f"{stage}: already done")
         return result
     cfg, schedule = run.config, run.config.schedule
     folder = run.stage_dir(stage)
-    if (latest := latest_checkpoint(folder)) is not None:
+    if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
         run.say(f"{stage}: resuming at step {agent.steps}")
     else:
@@ -319,11 +336,16 @@ def train_and_evaluate(
             agent.save(checkpoint / "sac")  # buffer included: an exact resume
             storage.atomic_write_json(checkpoint / "curve.json", curve)
 
-        write_checkpoint(folder, f"step-{agent.steps}", write)
+        write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write)
         run.say(f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
                 f"sto {np.mean(point['stochastic']):.1f}")  # fmt: skip
+    net = rewards[0] if rewards else None
+    with TrajectoryWriter(folder / "final-episode.mcap", agent.env_id, seed=cfg.seeds[0], policy=f"{stage} (deterministic)",
+                          steps=agent.steps) as recorder:  # fmt: skip
+        evaluate(agent.policy(0), env, 1, seed=1_000_000, recorder=recorder,
+                 learned_reward=(lambda o, a: float(net(torch.as_tensor(o, dtype=torch.float32)))) if net else None)  # fmt: skip
     result = run.finish(stage, {"curve": curve, "final": curve[-1]})
-    (latest_checkpoint(folder) / "sac" / "replay_buffer.safetensors").unlink(
+    (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
     )  # large; no longer needed
     return result
@@ -338,7 +360,7 @@ def ml_irl_stage(
         return result
     cfg = run.config
     folder = run.stage_dir(stage)
-    if (latest := latest_checkpoint(folder)) is not None:
+    if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         learner, curve = MLIRL.load(latest, demos), storage.read_json(latest / "curve.json")
         run.say(f"{stage}: resuming at iteration {learner.iteration}")
     else:
@@ -347,9 +369,26 @@ def ml_irl_stage(
         except ValueError as error:  # demonstrations or settings that do not fit the environment
             raise UsageError(str(error)) from None
 
+    heatmaps = (
+        ant_heatmaps(run, stage, demos) if learner.agent.obs_dim == len(OBSERVATION_NAMES) else None
+    )
+
     def after(learner: MLIRL, metrics: dict[str, Any]) -> None:
         run.log({"stage": stage, "event": "ml_irl", **metrics})
         last = learner.iteration == cfg.ml_irl.iterations
+        if heatmaps and (
+            learner.iteration % cfg.schedule.irl_eval_every == 0 or last or learner.iteration == 1
+        ):
+            heatmaps(learner)
+        if (
+            learner.iteration % cfg.schedule.irl_record_every == 0 or last
+        ):  # agent samples, with the learned reward
+            net = learner.reward_net(0)
+            with TrajectoryWriter(folder / "samples" / f"iteration-{learner.iteration}.mcap", learner.agent.env_id,
+                                  seed=cfg.seeds[0], policy="ml_irl agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
+                policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
+                evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=2_000_000, recorder=recorder,
+                         learned_reward=lambda o, a: float(net(torch.as_tensor(o, dtype=torch.float32))))  # fmt: skip
         if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
             point = {"iteration": learner.iteration, "step": learner.agent.steps,
                      **evaluate_members(learner.agent, evaluate_env, cfg.schedule.eval_episodes, seed=1_000_000)}  # fmt: skip
@@ -361,7 +400,7 @@ def ml_irl_stage(
                 learner.save(checkpoint, with_buffer=not last)
                 storage.atomic_write_json(checkpoint / "curve.json", curve)
 
-            write_checkpoint(folder, f"iteration-{learner.iteration}", write)
+            write_checkpoint(folder / "checkpoints", f"iteration-{learner.iteration}", write)
 
     learner.learn(
         cfg.ml_irl.iterations - learner.iteration, progress=run.progress, on_iteration=after
@@ -382,6 +421,27 @@ def ml_irl_stage(
     return run.finish(
         stage, {"rewards": refs, "curve": curve, "final": curve[-1] if curve else None}
     )
+
+
+def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL], None]:
+    """Log member 0's reward heatmaps on an ``irl_iteration`` timeline to ``heatmaps*.rrd``."""
+    slices = Slices.around(demos.observations, DEFAULT_PAIRS, size=48)
+    truth = slices.evaluate(state_reward)
+    folder = run.stage_dir(stage)
+    existing = len(list(folder.glob("heatmaps*.rrd"))) if folder.exists() else 0
+    folder.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{run.dir.name}-{stage}-heatmaps-{existing}")
+    rec.save(
+        folder / (f"heatmaps-{existing}.rrd" if existing else "heatmaps.rrd"),
+        default_blueprint=blueprint(slices),
+    )
+
+    def log(learner: MLIRL) -> None:
+        rec.set_time("irl_iteration", sequence=learner.iteration)
+        log_heatmaps(rec, slices, slices.evaluate(net_reward(learner.reward_net(0))), truth)
+        rec.flush()
+
+    return log
 
 
 def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:

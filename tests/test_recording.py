@@ -1,0 +1,210 @@
+"""MCAP recordings read back with the mcap reader, .rrd files read back with Rerun's reader."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun as rr
+from mcap.reader import make_reader
+from mcap.writer import Writer as RawWriter
+from mcap_protobuf.decoder import DecoderFactory
+
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Registry
+from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
+from transfer.rollouts import collect
+
+ROOT = Path(__file__).resolve().parents[1]
+EPISODES, STEPS = 2, 500
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "random.mcap"
+    rng = np.random.default_rng(0)
+    with TrajectoryWriter(
+        path, "transfer/CustomAnt-v0", seed=7, policy="uniform random", iteration=3
+    ) as writer:
+        demos = collect(
+            lambda obs: rng.uniform(-1, 1, 8), "custom_ant", EPISODES, seed=7, recorder=writer
+        )
+    return path, demos
+
+
+def chunks(path: Path) -> dict[str, list]:
+    by_entity: dict[str, list] = {}
+    for chunk in rr.chunk.RrdReader(path).stream():
+        by_entity.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return by_entity
+
+
+def column(batches: list, name: str) -> list:
+    return [
+        value
+        for batch in batches
+        if name in batch.schema.names
+        for value in batch.column(name).to_pylist()
+    ]
+
+
+def test_mcap_channels_schemas_counts_and_values(recording) -> None:
+    path, demos = recording
+    with path.open("rb") as file:
+        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert schemas == {
+            "/step": "transfer.Step",
+            "/tf": "foxglove.FrameTransforms",
+            "/robot_geometry": "transfer.RobotGeometry",
+        }
+        assert all(
+            summary.schemas[c.schema_id].encoding == "protobuf" for c in summary.channels.values()
+        )
+        counts = Counter(
+            summary.channels[k].topic
+            for k, n in summary.statistics.channel_message_counts.items()
+            for _ in range(n)
+        )
+        assert counts == {"/step": EPISODES * STEPS, "/tf": EPISODES * STEPS, "/robot_geometry": 1}
+        assert {chunk.compression for chunk in summary.chunk_indexes} == {"zstd"}
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}["transfer"]
+        assert metadata["env_id"] == "transfer/CustomAnt-v0" and metadata["seed"] == "7"
+        assert (
+            metadata["policy"] == "uniform random"
+            and metadata["iteration"] == "3"
+            and "project_version" in metadata
+        )
+        steps = [m for _, c, _, m in reader.iter_decoded_messages(topics=["/step"])]
+        tf = [m for _, c, _, m in reader.iter_decoded_messages(topics=["/tf"])]
+    first = steps[0]
+    np.testing.assert_allclose(first.observation, demos.observations[0, 0], rtol=1e-6)
+    np.testing.assert_allclose(first.action, demos.actions[0, 0], rtol=1e-6)
+    assert first.true_reward == pytest.approx(demos.rewards[0, 0], rel=1e-6)
+    terms = {t.name: t.value for t in first.reward_terms}
+    assert sum(terms.values()) == pytest.approx(first.true_reward, abs=1e-9)
+    assert steps[-1].truncated and not any(m.terminated for m in steps)
+    assert [t.child_frame_id for t in tf[0].transforms][:2] == ["torso", "front_left_leg"]
+    torso_z = [frame.transforms[0].translation.z for frame in tf[:STEPS]]
+    # poses are taken after each step: the torso height is next_obs[0] (qpos[2])
+    np.testing.assert_allclose(torso_z, demos.next_observations[0, :, 0], rtol=1e-6)
+
+
+def test_mcap_round_trip_gives_the_same_demonstrations(recording) -> None:
+    path, demos = recording
+    loaded = read_demonstrations(path)
+    for name in ("observations", "actions", "rewards", "next_observations"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(demos, name))
+    assert loaded.env_id == "transfer/CustomAnt-v0"
+    assert load_demos(str(path)).episodes == EPISODES  # a demonstration format for the learners
+
+
+def test_truncated_and_foreign_files_are_clear_errors(recording, tmp_path) -> None:
+    path, _ = recording
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(McapFormatError, match=r"truncated|not a readable"):
+        read_demonstrations(truncated)
+    foreign = tmp_path / "foreign.mcap"
+    with foreign.open("wb") as file:
+        writer = RawWriter(file)
+        writer.start()
+        schema = writer.register_schema("other.Thing", "jsonschema", b"{}")
+        channel = writer.register_channel("/thing", "json", schema)
+        writer.add_message(channel, 0, b"{}", 0)
+        writer.finish()
+    with pytest.raises(McapFormatError, match="not a transfer trajectory file"):
+        read_demonstrations(foreign)
+    result = subprocess.run([sys.executable, "-m", "transfer.view", str(truncated), "--save", str(tmp_path / "x.rrd")],
+                            capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert (
+        result.returncode == 2
+        and result.stderr.count("\n") == 1
+        and "Traceback" not in result.stderr
+    )
+
+
+def test_writer_closes_the_file_when_the_rollout_fails(tmp_path) -> None:
+    path = tmp_path / "interrupted.mcap"
+    calls = 0
+
+    def failing_policy(obs):
+        nonlocal calls
+        calls += 1
+        if calls > 30:
+            raise KeyboardInterrupt
+        return np.zeros(8)
+
+    with (
+        pytest.raises(KeyboardInterrupt),
+        TrajectoryWriter(path, "transfer/CustomAnt-v0") as writer,
+    ):
+        collect(failing_policy, "custom_ant", 1, seed=0, recorder=writer)
+    with path.open("rb") as file:
+        summary = make_reader(file).get_summary()
+    assert sum(summary.statistics.channel_message_counts.values()) == 30 + 30 + 1
+
+
+def test_view_writes_an_rrd_with_the_robot_and_the_rewards(recording, tmp_path) -> None:
+    path, demos = recording
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    copy = tmp_path / "episode.mcap"
+    copy.write_bytes(path.read_bytes())
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.view", str(copy)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "no display found" in result.stdout and (tmp_path / "episode.rrd").exists()
+    entities = chunks(tmp_path / "episode.rrd")
+    np.testing.assert_allclose(
+        np.ravel(column(entities["/rewards/true"], "Scalars:scalars")),
+        demos.rewards.ravel(),
+        rtol=1e-6,
+    )
+    torso = column(entities["/world/torso"], "Transform3D:translation")
+    assert len(torso) == EPISODES * STEPS
+    assert "Capsules3D:lengths" in entities["/world/shin_1/shin_1_geom"][0].schema.names
+    assert "Ellipsoids3D:half_sizes" in entities["/world/torso/torso_geom"][0].schema.names
+    assert {f"/actions/{k}" for k in range(8)} <= set(entities)
+
+
+def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
+    path, _ = recording
+    rerun = Path(sys.executable).with_name("rerun")
+    result = subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(tmp_path / "converted.rrd")],
+                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    entities = chunks(tmp_path / "converted.rrd")
+    children = column(entities["/tf"], "Transform3D:child_frame")
+    assert len(children) == EPISODES * STEPS * 13 and "torso" in {
+        c if isinstance(c, str) else c[0] for c in children
+    }
+
+
+def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "registry"))
+    spec = RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16, 16))
+    Registry().save("ant_reward", RewardNet(spec, seed=1), algorithm="ml_irl", config={},
+                    source_env={"id": "transfer/CustomAnt-v0", "observation_shape": [111], "action_shape": [8]})  # fmt: skip
+    rrd, png = tmp_path / "heatmaps.rrd", tmp_path / "heatmaps.png"
+    result = subprocess.run([sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1", "--grid", "20",
+                             "--save", str(rrd), "--png", str(png)], capture_output=True, text=True, cwd=ROOT,
+                            env={**os.environ})  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    entities = chunks(rrd)
+    for pair in ("torso_vx__torso_vy", "torso_z__torso_vx"):
+        for kind in ("learned", "true"):
+            assert "DepthImage:buffer" in entities[f"/heatmaps/{pair}/{kind}"][0].schema.names
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert DEFAULT_DEMOS.exists()

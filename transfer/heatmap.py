@@ -1,0 +1,105 @@
+"""What a learned reward means: 2D slices of r(s) over pairs of state features, beside the truth.
+
+``python -m transfer.heatmap --reward NAME[@VERSION]`` evaluates a registry reward on grids over
+pairs of observation entries (default: torso x- and y-velocity; torso height and x-velocity), the
+other entries held at the expert's mean state, next to the state part of the true reward
+(``envs.ant.state_reward``) on the same grid. Both are standardized over the grid (a learned
+reward is defined only up to shift and scale) and drawn with one fixed colour range, [-3, 3].
+Writes an .rrd for Rerun (``--save``) and/or a PNG (``--png``). ML-IRL runs log the same
+heatmaps on an ``irl_iteration`` timeline while the reward forms.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import rerun as rr
+
+from envs.ant import state_reward
+from rewards.registry import Registry, RegistryError
+from rewards.wrappers import IncompatibleRewardError, check_compatible
+from transfer.cli import ArgumentParser, UsageError, run
+from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.recording.heatmaps import (
+    APP_ID,
+    DEFAULT_PAIRS,
+    Slices,
+    UnknownFeatureError,
+    blueprint,
+    log_heatmaps,
+    net_reward,
+    save_png,
+)
+
+
+def main(args) -> int:
+    registry = Registry()
+    try:
+        artifact = registry.load(args.reward)
+    except RegistryError as error:
+        raise UsageError(str(error)) from None
+    if artifact.net.spec.inputs != "state":
+        raise UsageError(
+            f"{artifact.ref} is r(s, a): heatmaps over states need a state-only reward"
+        )
+    demos = load_demos(str(args.demos))
+    spaces = gym.spaces.Box(-np.inf, np.inf, demos.observations.shape[2:])
+    try:
+        check_compatible(artifact.metadata, spaces, spaces)
+    except IncompatibleRewardError as error:
+        raise UsageError(str(error)) from None
+    pairs = [tuple(p.split(",")) for p in args.features] if args.features else list(DEFAULT_PAIRS)
+    if any(len(p) != 2 for p in pairs):
+        raise UsageError("--features takes pairs like torso_vx,torso_vy")
+    try:
+        slices = Slices.around(demos.observations, pairs, size=args.grid)
+    except UnknownFeatureError as error:
+        raise UsageError(str(error)) from None
+    learned, truth = slices.evaluate(net_reward(artifact.net)), slices.evaluate(state_reward)
+    if args.png is None and args.save is None:
+        args.save = Path(f"heatmap-{artifact.name}-{artifact.version}.rrd")
+    if args.save is not None:
+        rec = rr.RecordingStream(APP_ID, recording_id=f"heatmap-{artifact.ref}")
+        rec.set_log_time_enabled(False)
+        rec.save(args.save, default_blueprint=blueprint(slices))
+        log_heatmaps(rec, slices, learned, truth)
+        rec.flush()
+        print(f"wrote {args.save}; open it with `rerun {args.save}`")
+    if args.png is not None:
+        save_png(
+            args.png,
+            slices,
+            learned,
+            truth,
+            f"{artifact.ref} ({artifact.metadata['source_env']['id']})",
+        )
+        print(f"wrote {args.png}")
+    for pair, a, b in zip(pairs, learned, truth, strict=True):
+        print(
+            f"{pair[0]} x {pair[1]}: correlation of learned and true reward over the grid {np.corrcoef(a.ravel(), b.ravel())[0, 1]:.2f}"
+        )
+    return 0
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.heatmap", description=__doc__.split("\n")[0])
+    parser.add_argument("--reward", required=True, help="registry reward, NAME or NAME@VERSION")
+    parser.add_argument("--features", nargs="+", default=None, metavar="X,Y",
+                        help="feature pairs (names from envs.ant.OBSERVATION_NAMES or indices); default: torso_vx,torso_vy torso_z,torso_vx")  # fmt: skip
+    parser.add_argument(
+        "--demos",
+        type=Path,
+        default=DEFAULT_DEMOS,
+        help="demonstrations that fix the base state and ranges",
+    )
+    parser.add_argument("--grid", type=int, default=64, help="grid points per axis")
+    parser.add_argument("--save", type=Path, default=None, help="write the heatmaps to this .rrd")
+    parser.add_argument("--png", type=Path, default=None, help="write a static PNG")
+    return parser
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))

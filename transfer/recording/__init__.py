@@ -1,0 +1,1 @@
+"""Recording trajectories to MCAP and reading them back."""

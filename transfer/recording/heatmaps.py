@@ -1,0 +1,138 @@
+"""Heatmaps of state-only rewards: grids of states over pairs of features, logged to Rerun or a PNG.
+
+Values are standardized over each grid (a learned reward is defined only up to shift and
+scale) and drawn with one fixed colour range, so that learned and true rewards, and one
+iteration and the next, are comparable at a glance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+import torch
+
+from envs.ant import OBSERVATION_NAMES
+
+
+class UnknownFeatureError(ValueError):
+    """A state feature that is neither an index nor a name in ``OBSERVATION_NAMES``."""
+
+
+DEFAULT_PAIRS = (("torso_vx", "torso_vy"), ("torso_z", "torso_vx"))
+COLOR_RANGE = (-3.0, 3.0)
+APP_ID = "transfer"
+
+
+def feature_index(name: str) -> int:
+    if name.isdigit():
+        return int(name)
+    if name not in OBSERVATION_NAMES:
+        raise UnknownFeatureError(
+            f"unknown state feature {name!r}; use an index or one of {', '.join(OBSERVATION_NAMES[:27])}, ..."
+        )
+    return OBSERVATION_NAMES.index(name)
+
+
+def standardize(grid: np.ndarray) -> np.ndarray:
+    std = grid.std()
+    return (grid - grid.mean()) / std if std > 0 else np.zeros_like(grid)
+
+
+@dataclass
+class Slices:
+    """Grids of states over feature pairs, all other entries at a base state."""
+
+    base: np.ndarray  # (obs_dim,)
+    pairs: list[tuple[str, str]]
+    extents: list[tuple[float, float, float, float]]  # x_min, x_max, y_min, y_max
+    states: list[np.ndarray]  # (size, size, obs_dim): row i is y, column j is x
+
+    @classmethod
+    def around(cls, observations: np.ndarray, pairs, size: int = 64) -> Slices:
+        """Ranges from the demonstrations (their span, widened by half on each side)."""
+        flat = observations.reshape(-1, observations.shape[-1])
+        base = flat.mean(0)
+        extents, states = [], []
+        for x_name, y_name in pairs:
+            xi, yi = feature_index(x_name), feature_index(y_name)
+            lo, hi = flat[:, [xi, yi]].min(0), flat[:, [xi, yi]].max(0)
+            pad = 0.5 * np.maximum(hi - lo, 1e-3)
+            xs, ys = (
+                np.linspace(lo[0] - pad[0], hi[0] + pad[0], size),
+                np.linspace(lo[1] - pad[1], hi[1] + pad[1], size),
+            )
+            grid = np.broadcast_to(base, (size, size, base.size)).copy()
+            grid[:, :, xi] = xs[None, :]
+            grid[:, :, yi] = ys[:, None]
+            extents.append((xs[0], xs[-1], ys[0], ys[-1]))
+            states.append(grid)
+        return cls(base, [tuple(p) for p in pairs], extents, states)
+
+    def evaluate(self, reward: Callable[[np.ndarray], np.ndarray]) -> list[np.ndarray]:
+        return [np.asarray(reward(grid), dtype=np.float64) for grid in self.states]
+
+
+def net_reward(net) -> Callable[[np.ndarray], np.ndarray]:
+    def reward(states: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return net(torch.as_tensor(states, dtype=torch.float32)).numpy()
+
+    return reward
+
+
+def pair_entity(pair: tuple[str, str]) -> str:
+    return f"heatmaps/{pair[0]}__{pair[1]}"
+
+
+def log_heatmaps(
+    rec: rr.RecordingStream,
+    slices: Slices,
+    learned: list[np.ndarray],
+    truth: list[np.ndarray] | None,
+) -> None:
+    """Standardized grids as colour-mapped images with a fixed range (rows flipped: y grows upward)."""
+    for i, pair in enumerate(slices.pairs):
+        rec.log(f"{pair_entity(pair)}/learned", rr.DepthImage(standardize(learned[i])[::-1].astype(np.float32),
+                                                              colormap="viridis", depth_range=COLOR_RANGE))  # fmt: skip
+        if truth is not None:
+            rec.log(f"{pair_entity(pair)}/true", rr.DepthImage(standardize(truth[i])[::-1].astype(np.float32),
+                                                               colormap="viridis", depth_range=COLOR_RANGE))  # fmt: skip
+
+
+def blueprint(slices: Slices) -> rrb.Blueprint:
+    views = [rrb.Spatial2DView(origin=f"{pair_entity(p)}/{kind}", name=f"{kind}: {p[1]} (up) vs {p[0]} (right)")
+             for p in slices.pairs for kind in ("learned", "true")]  # fmt: skip
+    return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+
+
+def save_png(
+    path: Path, slices: Slices, learned: list[np.ndarray], truth: list[np.ndarray], title: str
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = len(slices.pairs)
+    figure, axes = plt.subplots(
+        rows, 2, figsize=(10, 4.2 * rows), squeeze=False, layout="constrained"
+    )
+    for i, pair in enumerate(slices.pairs):
+        for j, (label, grid) in enumerate(
+            (("learned reward", learned[i]), ("true reward (state part)", truth[i]))
+        ):
+            ax = axes[i, j]
+            image = ax.imshow(standardize(grid), origin="lower", extent=slices.extents[i], aspect="auto", cmap="viridis",
+                              vmin=COLOR_RANGE[0], vmax=COLOR_RANGE[1])  # fmt: skip
+            ax.set_xlabel(pair[0])
+            ax.set_ylabel(pair[1])
+            ax.set_title(label)
+        figure.colorbar(image, ax=axes[i].tolist(), label="standardized reward")
+    figure.suptitle(title)
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
