@@ -177,3 +177,17 @@ def test_help_explains_the_commands() -> None:
             [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
         )
         assert (result.returncode == 0 and "--seeds" in result.stdout) or "--steps" in result.stdout
+
+
+def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
+    tmp_path, registry_env
+) -> None:
+    result = command("transfer.irl", "--iterations", "2", "--sac-steps", "500", "--held-out-episodes", "1",
+                     "--out", str(tmp_path / "irl"), env=registry_env)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "irl" / "result.json").read_text())
+    (entry,) = summary["results"]
+    assert entry["held_out_states"] == 500 and -1 <= entry["held_out_correlation"] <= 1
+    artifact = Registry().load(entry["reward"])
+    assert artifact.metadata["metrics"]["held_out_correlation"] == entry["held_out_correlation"]
+    assert artifact.metadata["iteration"] == 2 and artifact.metadata["inputs"] == "state"

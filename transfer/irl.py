@@ -1,0 +1,119 @@
+"""Learn a reward with ML-IRL in one environment and export it to the reward registry.
+
+``python -m transfer.irl --env custom_ant --iterations 40 --out DIR`` runs ML-IRL on the
+demonstrations (the shipped Custom-Ant expert by default), exports each seed's reward to the
+registry, and measures how well it agrees with the true reward on held-out states: fresh
+rollouts of the final agent policy, never used for training (Pearson correlation of learned and
+true per-step reward). Writes ``DIR/result.json`` and ``DIR/metrics.jsonl``; resumes from
+``DIR`` when it holds a checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rewards import storage
+from rewards.registry import Registry
+from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.ml_irl import MLIRL, MLIRLConfig, reward_correlation
+from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.sac import write_jsonl
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.irl", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--env", type=env_name, default="custom_ant", help="environment ML-IRL runs in"
+    )
+    parser.add_argument(
+        "--demos",
+        type=Path,
+        default=DEFAULT_DEMOS,
+        help="expert demonstrations (.safetensors or .mcap)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="seeds, trained together as one population",
+    )
+    parser.add_argument(
+        "--iterations", type=int, default=40, help="ML-IRL iterations (reward updates)"
+    )
+    parser.add_argument("--sac-steps", type=int, default=2_500, help="SAC env steps per iteration")
+    parser.add_argument(
+        "--inputs", choices=["state", "state_action"], default="state", help="r(s) or r(s, a)"
+    )
+    parser.add_argument("--name", default=None, help="registry name (default: ml_irl-ENV-seedS)")
+    parser.add_argument(
+        "--held-out-episodes", type=int, default=5, help="fresh agent episodes for the correlation"
+    )
+    parser.add_argument(
+        "--out", type=Path, required=True, help="output folder (resumed if it holds a checkpoint)"
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(args) -> int:
+    torch.set_num_threads(args.threads)
+    demos = load_demos(str(args.demos))
+    out: Path = args.out
+    if (latest := latest_checkpoint(out / "checkpoints")) is not None:
+        learner = MLIRL.load(latest, demos)
+        print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
+    else:
+        config = MLIRLConfig(iterations=args.iterations, sac_steps=args.sac_steps, reward_inputs=args.inputs,
+                             agent_episodes=max(1, min(5, args.sac_steps // 500)))  # fmt: skip
+        try:
+            learner = MLIRL(args.env, demos, args.seeds, config)
+        except ValueError as error:
+            raise UsageError(str(error)) from None
+    log = write_jsonl(out / "metrics.jsonl")
+    started = time.time()
+
+    def after(learner: MLIRL, metrics) -> None:
+        log(metrics)
+        if learner.iteration % 10 == 0 or learner.iteration == args.iterations:
+            write_checkpoint(out / "checkpoints", f"iteration-{learner.iteration}", learner.save)
+
+    learner.learn(
+        max(0, args.iterations - learner.iteration),
+        progress=not args.no_progress,
+        on_iteration=after,
+    )
+    registry, results = Registry(), []
+    for member, seed in enumerate(learner.agent.seeds):
+        held_out = reward_correlation(learner.reward_net(member), args.env, learner.agent.policy(member),
+                                      episodes=args.held_out_episodes, seed=5_000_000)  # fmt: skip
+        name = args.name or f"ml_irl-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
+        artifact = learner.export(
+            registry, name, member=member, metrics={"held_out_correlation": held_out["correlation"]}
+        )
+        results.append({"seed": seed, "reward": artifact.ref, "held_out_correlation": held_out["correlation"],
+                        "held_out_states": held_out["states"]})  # fmt: skip
+        print(f"seed {seed}: {artifact.ref}, correlation with the true reward on {held_out['states']} held-out "
+              f"agent states: {held_out['correlation']:.3f}")  # fmt: skip
+    storage.atomic_write_json(out / "result.json", {
+        "command": shlex.join(["python", "-m", "transfer.irl", *sys.argv[1:]]), "env_id": learner.agent.env_id,
+        "iterations": learner.iteration, "inputs": learner.spec.inputs, "results": results,
+        "mean_held_out_correlation": float(np.mean([r["held_out_correlation"] for r in results])),
+        "wall_time_s_this_process": round(time.time() - started, 1), "date": time.strftime("%Y-%m-%d"),
+        "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {args.threads} thread(s)",
+    })  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
