@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,50 +69,13 @@ class Demonstrations:
         return cls(*(tensors[name].numpy() for name in DEMO_FIELDS), env_id=env_id, meta=meta)
 
 
-def collect(policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None,
-            recorder=None) -> Demonstrations:  # fmt: skip
-    """Roll out ``episodes`` whole episodes (episode k reset with ``seed + k``); each step also goes
-    to ``recorder`` (a ``transfer.recording.mcap_files.TrajectoryWriter``) when given."""
+def rollout(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
+            learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None
+            ) -> Iterator[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]]:  # fmt: skip
+    """Yield (episode, obs, action, true reward, next obs) over whole episodes (episode k reset
+    with ``seed + k``). Each step also goes to ``recorder`` (a ``TrajectoryWriter``) when given,
+    with ``learned_reward(obs, action)`` when that is given too."""
     env = envs.make(env_name)
-    columns: dict[str, list] = {name: [] for name in DEMO_FIELDS}
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        rows: dict[str, list] = {name: [] for name in DEMO_FIELDS}
-        done = False
-        while not done:
-            action = policy(obs)
-            next_obs, reward, terminated, truncated, info = env.step(action)
-            if recorder is not None:
-                recorder.write_step(
-                    env,
-                    episode,
-                    len(rows["rewards"]),
-                    obs,
-                    action,
-                    reward,
-                    info,
-                    next_obs,
-                    terminated,
-                    truncated,
-                )
-            for name, value in zip(DEMO_FIELDS, (obs, action, reward, next_obs), strict=True):
-                rows[name].append(value)
-            obs, done = next_obs, terminated or truncated
-        for name in DEMO_FIELDS:
-            columns[name].append(np.asarray(rows[name], dtype=np.float32))
-    return Demonstrations(
-        *(np.stack(columns[name]) for name in DEMO_FIELDS),
-        env_id=env.spec.id,
-        meta=dict(meta or {}, seed=seed),
-    )
-
-
-def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
-             learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None) -> np.ndarray:  # fmt: skip
-    """True undiscounted returns of ``episodes`` episodes (episode k reset with ``seed + k``);
-    steps (with ``learned_reward(obs, action)`` when given) also go to ``recorder``."""
-    env = envs.make(env_name)
-    returns = np.zeros(episodes)
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         done, step = False, 0
@@ -134,6 +97,30 @@ def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder
                     truncated,
                     learned,
                 )
-            returns[episode] += reward
+            yield episode, obs, action, float(reward), next_obs
             obs, done, step = next_obs, terminated or truncated, step + 1
+
+
+def collect(policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None,
+            recorder=None) -> Demonstrations:  # fmt: skip
+    """Whole episodes of ``policy`` as demonstrations (see ``rollout``)."""
+    rows: list[list[tuple]] = [[] for _ in range(episodes)]
+    for episode, *transition in rollout(policy, env_name, episodes, seed, recorder):
+        rows[episode].append(transition)
+    columns = [
+        np.array([[t[k] for t in episode] for episode in rows], dtype=np.float32) for k in range(4)
+    ]
+    return Demonstrations(
+        *columns, env_id=envs.resolve_env_id(env_name), meta=dict(meta or {}, seed=seed)
+    )
+
+
+def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
+             learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None) -> np.ndarray:  # fmt: skip
+    """True undiscounted returns of ``episodes`` episodes of ``policy`` (see ``rollout``)."""
+    returns = np.zeros(episodes)
+    for episode, _, _, reward, _ in rollout(
+        policy, env_name, episodes, seed, recorder, learned_reward
+    ):
+        returns[episode] += reward
     return returns
