@@ -84,6 +84,7 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     assert {
         row for c in iterations for row in c.to_record_batch().column("irl_iteration").to_pylist()
     } == {1, 2}
+    assert (tmp_path / "run" / "heatmaps.png").read_bytes()[:4] == b"\x89PNG"
     for episode in (
         "1_ml_irl_source/samples/iteration-2.mcap",
         "2_sac_learned_reward/final-episode.mcap",

@@ -42,6 +42,7 @@ from transfer.recording.heatmaps import (
     blueprint,
     log_heatmaps,
     net_reward,
+    save_png,
 )
 from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
 from transfer.rollouts import Demonstrations, evaluate
@@ -438,8 +439,14 @@ def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL
 
     def log(learner: MLIRL) -> None:
         rec.set_time("irl_iteration", sequence=learner.iteration)
-        log_heatmaps(rec, slices, slices.evaluate(net_reward(learner.reward_net(0))), truth)
+        learned = slices.evaluate(net_reward(learner.reward_net(0)))
+        log_heatmaps(rec, slices, learned, truth)
         rec.flush()
+        if (
+            learner.iteration == run.config.ml_irl.iterations
+        ):  # the final reward, as a picture for the report
+            save_png(run.dir / "heatmaps.png", slices, learned, truth,
+                     f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} ML-IRL iterations ({learner.agent.env_id})")  # fmt: skip
 
     return log
 
