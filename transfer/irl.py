@@ -84,7 +84,7 @@ def main(args) -> int:
     started = time.time()
 
     def after(learner: MLIRL, metrics) -> None:
-        log(metrics)
+        log({"event": "ml_irl", **metrics})
         if learner.iteration % 10 == 0 or learner.iteration == args.iterations:
             write_checkpoint(out / "checkpoints", f"iteration-{learner.iteration}", learner.save)
 
