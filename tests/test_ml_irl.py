@@ -47,6 +47,7 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert (on_expert > on_random + 0.1).all(), (on_expert, on_random)
     assert history[0]["reward_expert"] != history[-1]["reward_expert"]
     for record in history:
+        assert len(record["agent_true_return_deterministic"]) == 2
         assert set(record) >= {"reward_loss", "reward_expert", "reward_agent", "agent_true_return",
                                "learned_true_correlation", "env_steps_per_s"}  # fmt: skip
     held_out = reward_correlation(

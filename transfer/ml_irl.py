@@ -32,7 +32,7 @@ from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry
 from transfer.common.buffers import Batch
-from transfer.rollouts import Demonstrations
+from transfer.rollouts import Demonstrations, evaluate
 from transfer.sac import SAC, SACConfig
 
 
@@ -62,6 +62,8 @@ class MLIRLConfig:
     """None: undiscounted estimator (the reference code); a gamma: the paper's eq. (7)"""
     obs_indices: tuple[int, ...] | None = None
     """observation entries the reward reads (None: all)"""
+    deterministic_eval_episodes: int = 1
+    """episodes of the deterministic policy per iteration, for the log (0: none)"""
     sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
     """the inner SAC (one random episode first, as in the reference)"""
 
@@ -159,6 +161,14 @@ class MLIRL:
         )
         return self.demos.observations[picks], self.demos.actions[picks]
 
+    def _deterministic_returns(self) -> list[float] | None:
+        """True return of one deterministic episode per member (``deterministic_eval_episodes``)."""
+        episodes = self.config.deterministic_eval_episodes
+        if not episodes:
+            return None
+        return [float(evaluate(self.agent.policy(i), self.agent.env_id, episodes, seed=3_000_000 + self.iteration).mean())
+                for i in range(self.n)]  # fmt: skip
+
     def step(self) -> dict[str, Any]:
         """One ML-IRL iteration for every member; returns its metrics."""
         cfg = self.config
@@ -189,7 +199,10 @@ class MLIRL:
             "reward_loss": loss.detach().tolist(),
             "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
             "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
-            "agent_true_return": agent_true.sum(-1).mean(-1).tolist(),
+            "agent_true_return": agent_true.sum(-1)
+            .mean(-1)
+            .tolist(),  # stochastic policy, as SAC collected
+            "agent_true_return_deterministic": self._deterministic_returns(),
             "learned_true_correlation": correlation,
             "env_steps_per_s": self.env_steps_per_s,
         }
