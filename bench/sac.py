@@ -3,9 +3,9 @@
 Identical settings for all (obs 111 / act 8 as Custom-Ant, (64, 64) ReLU, batch 256, CPU,
 replay buffer pre-filled with random transitions, only ``update`` timed):
 
-- this SAC, one learner, at 1 and 2 torch threads;
+- this SAC, one learner and populations of 4 and 8 (learner-updates/s), eager and with
+  ``SACConfig(compile=True)``, at 1 and 2 torch threads (the summary takes the best of each);
 - Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
-- this SAC with populations of 4 and 8 learners (learner-updates/s), each at its better thread count;
 - the machine's matrix-product rate (a large float32 matmul) and the arithmetic floor of one
   update it implies (the update's multiply-adds / that rate).
 
@@ -38,13 +38,13 @@ def rate(fn, seconds: float, warmup: int = 20) -> float:
     return count / elapsed
 
 
-def ours(members: int, seconds: float) -> float:
+def ours(members: int, seconds: float, compile: bool = False) -> float:
     from transfer.sac import SAC, SACConfig
 
     agent = SAC(
         "custom_ant",
         list(range(members)),
-        SACConfig(hidden=HIDDEN, batch_size=BATCH, buffer_size=20_000),
+        SACConfig(hidden=HIDDEN, batch_size=BATCH, buffer_size=20_000, compile=compile),
     )
     rng = np.random.default_rng(0)
     buf = agent.buffer
@@ -105,38 +105,41 @@ def main() -> None:
     results: dict[str, float] = {}
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        results[f"ours_{threads}t"] = ours(1, s)
         results[f"sb3_{threads}t"] = stable_baselines3(s)
         results[f"matmul_gflops_{threads}t"] = matmul_gflops(s / 4)
-        for members in (4, 8):
-            results[f"population_{members}_{threads}t"] = ours(members, s)
-        print(f"{threads} thread(s): ours {results[f'ours_{threads}t']:.0f} updates/s, "
-              f"SB3 {results[f'sb3_{threads}t']:.0f}, population 4 {results[f'population_4_{threads}t']:.0f} "
-              f"and 8 {results[f'population_8_{threads}t']:.0f} learner-updates/s, "
-              f"matmul {results[f'matmul_gflops_{threads}t']:.1f} GFLOP/s", flush=True)  # fmt: skip
-    best = max((1, 2), key=lambda t: results[f"ours_{t}t"])
+        for variant, compile in (("eager", False), ("compiled", True)):
+            for members in (1, 4, 8):
+                results[f"{variant}_{members}_{threads}t"] = ours(members, s, compile)
+            print(f"{threads} thread(s), {variant}: ours {results[f'{variant}_1_{threads}t']:.0f} updates/s, "
+                  f"population 4 {results[f'{variant}_4_{threads}t']:.0f} and 8 {results[f'{variant}_8_{threads}t']:.0f} "
+                  f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}; matmul "
+                  f"{results[f'matmul_gflops_{threads}t']:.1f} GFLOP/s", flush=True)  # fmt: skip
+
+    def best(members: int) -> tuple[float, str]:
+        keys = [f"{v}_{members}_{t}t" for v in ("eager", "compiled") for t in (1, 2)]
+        key = max(keys, key=results.__getitem__)
+        return results[key], key
+
+    single, single_key = best(1)
+    population_8, population_8_key = best(8)
     sb3 = max(results["sb3_1t"], results["sb3_2t"])
+    threads = int(single_key.split("_")[-1][0])
     flops = update_flops()
-    floor = results[f"matmul_gflops_{best}t"] * 1e9 / flops
+    floor = results[f"matmul_gflops_{threads}t"] * 1e9 / flops
     summary = {
         "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, torch {torch.__version__}",
-        "ours_updates_per_s": round(results[f"ours_{best}t"], 1),
-        "ours_threads": best,
+        "ours_updates_per_s": round(single, 1),
+        "ours_configuration": single_key,
         "sb3_updates_per_s": round(sb3, 1),
-        "ratio_vs_sb3": round(results[f"ours_{best}t"] / sb3, 2),
-        "population_4_learner_updates_per_s": round(
-            max(results["population_4_1t"], results["population_4_2t"]), 1
-        ),
-        "population_8_learner_updates_per_s": round(
-            max(results["population_8_1t"], results["population_8_2t"]), 1
-        ),
-        "ratio_population_8_vs_sb3": round(
-            max(results["population_8_1t"], results["population_8_2t"]) / sb3, 2
-        ),
+        "ratio_vs_sb3": round(single / sb3, 2),
+        "population_4_learner_updates_per_s": round(best(4)[0], 1),
+        "population_8_learner_updates_per_s": round(population_8, 1),
+        "population_8_configuration": population_8_key,
+        "ratio_population_8_vs_sb3": round(population_8 / sb3, 2),
         "update_gflop": round(flops / 1e9, 4),
-        "matmul_gflops": round(results[f"matmul_gflops_{best}t"], 1),
+        "matmul_gflops": round(results[f"matmul_gflops_{threads}t"], 1),
         "floor_updates_per_s": round(floor, 1),
-        "ours_vs_floor": round(floor / results[f"ours_{best}t"], 2),
+        "ours_vs_floor": round(floor / single, 2),
         "raw": {k: round(v, 1) for k, v in results.items()},
     }
     print(f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "

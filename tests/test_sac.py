@@ -150,3 +150,15 @@ def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:
     expected = agent.act(obs[:1], deterministic=True)[0] * agent.action_scale + agent.action_bias
     np.testing.assert_allclose(policy(obs[0]), expected, rtol=1e-5, atol=1e-6)
     assert policy(obs).shape == (5, 1)
+
+
+def test_compiled_gradients_equal_the_eager_ones() -> None:
+    agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True))
+    agent.learn(100)  # compiles on the first update
+    assert agent._gradients == agent._compiled_gradients, "torch.compile fell back to eager"
+    batch = agent.buffer.sample(64, agent.rngs)
+    rewards, next_noise, noise = torch.randn(2, 64), agent._noise(64), agent._noise(64)
+    agent._gradients(batch, rewards, next_noise, noise)
+    compiled = agent.grad.clone()
+    agent.compute_gradients(batch, rewards, next_noise, noise)
+    torch.testing.assert_close(compiled, agent.grad, rtol=1e-4, atol=1e-6)

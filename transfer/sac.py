@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -77,6 +78,9 @@ class SACConfig:
     """gradient updates per env step"""
     device: str = "cpu"
     """torch device of the networks ('cuda' for a GPU)"""
+    compile: bool = False
+    """compile the gradient computation with torch.compile: about 30% faster updates on a CPU,
+    after about 30 s of compilation on the first update (falls back to eager if it fails)"""
 
 
 @dataclass
@@ -137,6 +141,7 @@ class SAC:
         lr = torch.cat([torch.full((size,), rate, device=self.device) for size, rate in zip(
             sizes, (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0), strict=True)])  # fmt: skip
         self.optimizer = FlatAdam(self.params, lr)
+        self._gradients = self._compiled_gradients if config.compile else self.compute_gradients
 
         self.buffer = ReplayBuffer(n, config.buffer_size, self.obs_dim, self.act_dim)
         self.steps = 0  # env steps taken by each learner
@@ -189,13 +194,28 @@ class SAC:
         else:
             with torch.no_grad():
                 rewards = reward_fn(batch).detach().to(self.device, torch.float32).view(self.n, -1)
-        metrics = self.compute_gradients(
+        metrics = self._gradients(
             batch, rewards, self._noise(cfg.batch_size), self._noise(cfg.batch_size)
         )
         self.optimizer.step(self.grad)
         self.critic_target.flat.lerp_(self.critic.flat, cfg.tau)
         self.updates += 1
         return metrics
+
+    def _compiled_gradients(self, *args: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``compute_gradients`` through torch.compile (fused elementwise kernels); compiled on
+        first use, and replaced by the eager version if compilation fails (e.g. no C++ compiler)."""
+        try:
+            if not hasattr(self, "_compiled"):
+                self._compiled = torch.compile(self.compute_gradients, dynamic=False)
+            return self._compiled(*args)
+        except Exception as error:  # torch raises many kinds of errors when it cannot compile
+            warnings.warn(
+                f"torch.compile failed ({type(error).__name__}); SAC continues without it",
+                stacklevel=2,
+            )
+            self._gradients = self.compute_gradients
+            return self.compute_gradients(*args)
 
     @torch.no_grad()
     def compute_gradients(self, batch: Batch, rewards: torch.Tensor, next_noise: torch.Tensor,
