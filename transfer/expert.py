@@ -26,8 +26,9 @@ from rewards import storage
 from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.metrics import write_jsonl
 from transfer.rollouts import collect, evaluate
-from transfer.sac import SAC, SACConfig, write_jsonl
+from transfer.sac import SAC, SACConfig
 
 
 def build_parser() -> ArgumentParser:

@@ -24,9 +24,9 @@ from rewards import storage
 from rewards.registry import Registry
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.metrics import write_jsonl
 from transfer.ml_irl import MLIRL, MLIRLConfig, reward_correlation
 from transfer.pipeline import DEFAULT_DEMOS, load_demos
-from transfer.sac import write_jsonl
 
 
 def build_parser() -> ArgumentParser:

@@ -34,6 +34,7 @@ from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, env_name
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.metrics import write_jsonl
 from transfer.ml_irl import MLIRL, MLIRLConfig
 from transfer.recording.heatmaps import (
     APP_ID,
@@ -46,7 +47,7 @@ from transfer.recording.heatmaps import (
 )
 from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
 from transfer.rollouts import Demonstrations, evaluate
-from transfer.sac import SAC, SACConfig, write_jsonl
+from transfer.sac import SAC, SACConfig
 
 DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
 

@@ -20,7 +20,6 @@ given (e.g. a learned reward that ML-IRL changes between calls), else from the e
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import warnings
@@ -432,15 +431,3 @@ class SAC:
         if meta["buffer_sha256"] and (directory / "replay_buffer.safetensors").exists():
             agent.buffer.load(directory / "replay_buffer.safetensors", meta["buffer_sha256"])
         return agent
-
-
-def write_jsonl(path: Path) -> Callable[[dict[str, Any]], None]:
-    """A ``log`` callback appending one JSON object per line (flushed, so a crash loses nothing)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-
-    def log(record: dict[str, Any]) -> None:
-        with path.open("a") as file:
-            file.write(json.dumps(record) + "\n")
-
-    return log

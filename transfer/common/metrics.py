@@ -1,0 +1,20 @@
+"""Metrics logs: one JSON object per line, appended and flushed, so a crash loses nothing."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def write_jsonl(path: Path) -> Callable[[dict[str, Any]], None]:
+    """A ``log`` callback appending one JSON object per line (flushed, so a crash loses nothing)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def log(record: dict[str, Any]) -> None:
+        with path.open("a") as file:
+            file.write(json.dumps(record) + "\n")
+
+    return log
