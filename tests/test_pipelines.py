@@ -93,15 +93,27 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
         assert demos.rewards.shape == (1, 500)
 
 
-def test_data_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
-    result = command(
+def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, registry_env) -> None:
+    first = command(
         "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "run"), env=registry_env
     )
-    assert result.returncode == 0, result.stderr
+    assert first.returncode == 0, first.stderr
     results = check_run_folder(
         tmp_path / "run", "data_transfer", ["1_ml_irl_destination", "2_sac_true_reward"]
     )
     assert results["curves"]["ml_irl"], "the ML-IRL policy is evaluated in the destination"
+    # A second run with the same destination, seeds and settings reuses the (deterministic) baseline.
+    second = command(
+        "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "again"), env=registry_env
+    )
+    assert second.returncode == 0, second.stderr
+    assert "reusing the ground-truth baseline" in second.stderr
+    again = json.loads((tmp_path / "again" / "results.json").read_text())
+    assert again["curves"]["ground_truth"] == results["curves"]["ground_truth"]
+    assert not (tmp_path / "again" / "stages" / "2_sac_true_reward" / "checkpoints").exists()
+    different = command("transfer.data", "--budget", "smoke", "--seeds", "0", "2", "--out", str(tmp_path / "other"),
+                        env=registry_env)  # fmt: skip
+    assert different.returncode == 0 and "reusing" not in different.stderr
 
 
 def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:

@@ -15,10 +15,10 @@ from transfer.cli import ArgumentParser, run
 from transfer.pipeline import (
     Run,
     add_common_arguments,
+    ground_truth,
     load_demos,
     ml_irl_stage,
     resolve,
-    train_and_evaluate,
     write_report,
 )
 
@@ -45,7 +45,7 @@ def main(args) -> int:
         load_demos(config.demos),
         evaluate_env=config.dst,
     )
-    baseline = train_and_evaluate(pipeline, "2_sac_true_reward", config.dst, rewards=None)
+    baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
     write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "
                  f"{', '.join(learned['rewards'])}", learned, baseline, {"rewards": learned["rewards"]})  # fmt: skip
     pipeline.say(f"done: {run_dir / 'report.md'}")

@@ -10,6 +10,7 @@ killed at any moment without redoing finished work.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import platform
@@ -350,6 +351,27 @@ def train_and_evaluate(
     (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
     )  # large; no longer needed
+    return result
+
+
+def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
+    """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
+    SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
+    same parent folder (``baselines/KEY/``) instead of computing it again."""
+    cfg, schedule = run.config, run.config.schedule
+    key = {"env": envs.resolve_env_id(env), "seeds": cfg.seeds, "sac": asdict(cfg.sac), "threads": cfg.threads,
+           "steps": schedule.transfer_steps, "eval_every": schedule.eval_every,
+           "eval_episodes": schedule.eval_episodes, "version": __version__}  # fmt: skip
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    cache = run.dir.parent / "baselines" / digest / "done.json"
+    if run.done(stage) is None and cache.exists():
+        run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
+        return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
+    result = train_and_evaluate(run, stage, env, rewards=None)
+    if not cache.exists():
+        storage.atomic_write_json(
+            cache, {"curve": result["curve"], "final": result["final"], "key": key}
+        )
     return result
 
 

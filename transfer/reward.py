@@ -21,6 +21,7 @@ from transfer.cli import ArgumentParser, run
 from transfer.pipeline import (
     Run,
     add_common_arguments,
+    ground_truth,
     load_demos,
     load_rewards,
     ml_irl_stage,
@@ -66,7 +67,7 @@ def main(args) -> int:
         method = f"state-only ML-IRL in {config.src}, rewards {', '.join(refs)}"
     rewards = load_rewards(refs, config.dst)
     transfer = train_and_evaluate(pipeline, "2_sac_learned_reward", config.dst, rewards)
-    baseline = train_and_evaluate(pipeline, "3_sac_true_reward", config.dst, rewards=None)
+    baseline = ground_truth(pipeline, "3_sac_true_reward", config.dst)
     results = write_report(pipeline, method, transfer, baseline, {"rewards": refs})
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
