@@ -38,9 +38,6 @@ class TabularMDP:
     def n_actions(self) -> int:
         return self.P.shape[1]
 
-    def with_transitions(self, P: np.ndarray) -> TabularMDP:
-        return TabularMDP(P, self.rho, self.gamma)
-
 
 # ---------------------------------------------------------------------------------- building blocks
 def soft_policy_evaluation(mdp: TabularMDP, reward: np.ndarray, policy: np.ndarray) -> np.ndarray:
