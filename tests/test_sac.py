@@ -70,8 +70,7 @@ def test_hand_written_gradients_match_autograd(members: int) -> None:
 def test_flat_adam_matches_torch_adam() -> None:
     torch.manual_seed(0)
     start = torch.randn(50)
-    lr = torch.full((50,), 0.01)
-    ours = FlatAdam(start.clone(), lr)
+    ours = FlatAdam(start.clone(), [(50, 0.01)])
     reference_param = start.clone().requires_grad_(True)
     reference = torch.optim.Adam([reference_param], lr=0.01)
     for _ in range(20):
@@ -93,13 +92,26 @@ def test_sac_learns_pendulum() -> None:
 def test_population_members_are_reproducible_from_their_own_seed() -> None:
     pair = SAC("Pendulum-v1", [0, 1], small_config()).learn(600)
     again = SAC("Pendulum-v1", [0, 1], small_config()).learn(600)
-    alone = SAC("Pendulum-v1", [1], small_config()).learn(600)
+    other_partner = SAC("Pendulum-v1", [7, 1], small_config()).learn(600)
     torch.testing.assert_close(pair.params, again.params, rtol=0, atol=0)
-    torch.testing.assert_close(pair.actor.flat[1], alone.actor.flat[0], rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(pair.critic.flat[[1, 3]], alone.critic.flat, rtol=1e-4, atol=1e-5)
+    # Member 1 does not depend on who else is in the population, bit for bit.
+    for a, b in ((pair.actor.flat[1], other_partner.actor.flat[1]),
+                 (pair.critic.flat[[1, 3]], other_partner.critic.flat[[1, 3]])):  # fmt: skip
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    np.testing.assert_array_equal(pair.buffer.observations[1], other_partner.buffer.observations[1])
     assert not torch.allclose(pair.actor.flat[0], pair.actor.flat[1])
-    np.testing.assert_array_equal(
-        pair.buffer.observations[1, :600], alone.buffer.observations[0, :600]
+
+
+def test_population_member_matches_the_same_seed_trained_alone() -> None:
+    """Alone, the products have other shapes and round differently; over a few updates the
+    learners agree to rounding (training later amplifies such differences chaotically)."""
+    pair = SAC("Pendulum-v1", [0, 1], small_config()).learn(250)
+    alone = SAC("Pendulum-v1", [1], small_config()).learn(250)
+    assert pair.updates == alone.updates == 50
+    torch.testing.assert_close(pair.actor.flat[1], alone.actor.flat[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(pair.critic.flat[[1, 3]], alone.critic.flat, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        pair.buffer.observations[1, :250], alone.buffer.observations[0, :250], atol=1e-4
     )
 
 

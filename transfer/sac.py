@@ -37,12 +37,25 @@ from tqdm import tqdm
 import envs
 from rewards import storage
 from transfer.common.buffers import Batch, ReplayBuffer
-from transfer.common.networks import Cache, FlatMLP, MLPSpec, forward
+from transfer.common.networks import FlatMLP, MLPSpec, forward, matmul
 from transfer.common.optim import FlatAdam
 from transfer.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, TanhGaussianSample, squash
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
+
+
+def side_by_side(x: torch.Tensor) -> torch.Tensor:
+    """Critic rows (2N, r, c), [critic 1 of each learner; critic 2 of each], -> (N, r, 2c):
+    each learner's two critics side by side, so that one product serves both."""
+    two_n, rows, cols = x.shape
+    return x.view(2, two_n // 2, rows, cols).permute(1, 2, 0, 3).reshape(two_n // 2, rows, 2 * cols)
+
+
+def one_per_row(x: torch.Tensor) -> torch.Tensor:
+    """The inverse of ``side_by_side``: (N, r, 2c) -> (2N, r, c)."""
+    n, rows, cols = x.shape
+    return x.view(n, rows, 2, cols // 2).permute(2, 0, 1, 3).reshape(2 * n, rows, cols // 2)
 
 
 @dataclass
@@ -121,6 +134,8 @@ class SAC:
 
         # Every trained parameter of every learner in one buffer: [actors | critics | log_alpha].
         hidden = tuple(config.hidden)
+        if not hidden:
+            raise ValueError("SAC needs at least one hidden layer")
         actor_spec = MLPSpec((self.obs_dim, *hidden, 2 * self.act_dim))
         critic_spec = MLPSpec((self.obs_dim + self.act_dim, *hidden, 1))
         sizes = [n * actor_spec.numel, 2 * n * critic_spec.numel, n]
@@ -137,9 +152,8 @@ class SAC:
         self.critic_grad = critic_g.view(2 * n, -1)
         self.critic_target = FlatMLP(critic_spec, self.critic.flat.clone())
         self.log_alpha.fill_(math.log(config.alpha))
-        lr = torch.cat([torch.full((size,), rate, device=self.device) for size, rate in zip(
-            sizes, (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0), strict=True)])  # fmt: skip
-        self.optimizer = FlatAdam(self.params, lr)
+        rates = (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0)
+        self.optimizer = FlatAdam(self.params, list(zip(sizes, rates, strict=True)))
         self._gradients = self._compiled_gradients if config.compile else self.compute_gradients
 
         self.buffer = ReplayBuffer(n, config.buffer_size, self.obs_dim, self.act_dim)
@@ -179,11 +193,6 @@ class SAC:
         return torch.tanh(u).cpu().numpy()
 
     # ----------------------------------------------------------------------------- learning
-    def _critic_input(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """(N, B, obs + act) -> (2N, B, obs + act): the same input for both critics."""
-        x = torch.cat((obs, actions), dim=-1)
-        return torch.cat((x, x))
-
     def update(self, reward_fn: RewardFn | None = None) -> dict[str, torch.Tensor]:
         """One gradient step of every learner; returns per-learner losses."""
         cfg = self.config
@@ -222,30 +231,42 @@ class SAC:
         """Write d(L_Q + L_pi + L_alpha)/d params into ``self.grad``; return the losses (N,).
 
         ``next_noise`` draws a' ~ pi(.|s'), ``noise`` draws a~ ~ pi(.|s); both (N, B, act).
+
+        First layers are where the inputs meet the weights, so they are shared: one product
+        of s with [actor | critic 1 | critic 2] (the critics' observation rows), reused by the
+        critics for both (s, a) and (s, a~), and one of s' with [actor | target critic 1 | 2].
         """
-        n, b, obs_dim = self.n, rewards.shape[1], self.obs_dim
+        n, b, od, h = self.n, rewards.shape[1], self.obs_dim, self.config.hidden[0]
         alpha = self.log_alpha.exp()[:, None]  # (N, 1)
-        s, s_next = batch.observations, batch.next_observations
+        s, s_next, a = batch.observations, batch.next_observations, batch.actions
+        actor_w, actor_b = self.actor.views[0]
+        critic_w, critic_b = (side_by_side(t) for t in self.critic.views[0])  # (N, ., 2H)
+        target_w, target_b = (side_by_side(t) for t in self.critic_target.views[0])
+        s_product = matmul(s, torch.cat((actor_w, critic_w[:, :od]), -1))  # (N, B, 3H)
+        s_next_product = matmul(s_next, torch.cat((actor_w, target_w[:, :od]), -1))
 
         # One actor pass over [s'; s]: a' for the target, a~ for the actor loss.
-        out, actor_cache = self.actor.forward(torch.cat((s_next, s), dim=1))
+        out, actor_inputs = self.actor.hidden_forward(
+            torch.cat((s_next_product[..., :h], s_product[..., :h]), 1) + actor_b
+        )
         both = squash(*out.chunk(2, dim=-1), torch.cat((next_noise, noise), dim=1))
+        a_next, log_prob_next = both.action[:, :b], both.log_prob[:, :b]
         pi = TanhGaussianSample(
             *(t[:, b:] for t in (both.action, both.log_prob, both.std, both.tanh_raw))
         )
 
         # Soft Bellman target (no gradient).
-        q_next, _ = self.critic_target.forward(self._critic_input(s_next, both.action[:, :b]))
-        soft_value = q_next.view(2, n, b).amin(0) - alpha * both.log_prob[:, :b]
+        pre = s_next_product[..., h:] + matmul(a_next, target_w[:, od:]) + target_b
+        q_next, _ = self.critic_target.hidden_forward(one_per_row(pre))
+        soft_value = q_next.view(2, n, b).amin(0) - alpha * log_prob_next
         target = rewards + self.config.gamma * (1.0 - batch.terminated) * soft_value
 
         # One critic pass over [(s, a); (s, a~)]: the first half trains the critics,
         # L_Q = 1/2 sum_k mean (Q_k - y)^2  ->  dL/dQ_k = (Q_k - y) / B,
         # the second half only carries L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)) to a~.
-        sa = torch.cat(
-            (torch.cat((s, batch.actions), dim=-1), torch.cat((s, pi.action), dim=-1)), dim=1
-        )
-        q, critic_cache = self.critic.forward(torch.cat((sa, sa)))
+        action_product = matmul(torch.cat((a, pi.action), 1), critic_w[:, od:]).view(n, 2, b, 2 * h)
+        pre = (action_product + s_product[:, None, :, h:] + critic_b[:, None]).view(n, 2 * b, 2 * h)
+        q, critic_inputs = self.critic.hidden_forward(one_per_row(pre))
         q = q.view(2, n, 2 * b)
         q_data, q_pi = q[..., :b], q[..., b:]
         error = q_data - target
@@ -254,28 +275,38 @@ class SAC:
         first_is_min = q_pi[0] <= q_pi[1]
         grad_q_pi = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(-1.0 / b)
         grad_q = torch.cat((error / b, grad_q_pi), dim=-1).view(2 * n, 2 * b, 1)
-        grad_input = self.critic.backward(
-            critic_cache,
-            grad_q,
-            self.critic_grad,
-            param_rows=slice(0, b),
-            input_rows=slice(b, None),
-        )
-        grad_action = grad_input[..., obs_dim:].view(2, n, b, self.act_dim).sum(0)
+        critic_grads, grad_pre = self.critic.hidden_backward(critic_inputs, grad_q, slice(0, b))
+        grad_pre = side_by_side(grad_pre)  # (N, 2B, 2H)
+        grad_pre_data = grad_pre[:, :b]
+        # Both critics' gradients reach a~ through their action rows, summed in one product.
+        grad_action = matmul(grad_pre[:, b:], critic_w[:, od:].transpose(1, 2))
 
         # Through a~ = tanh(u), u = mean + std * noise, to the actor's outputs.
-        a, alpha_b = pi.action, (alpha / b)[..., None]
+        alpha_b = (alpha / b)[..., None]
         # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
-        grad_u = alpha_b * 2.0 * a + grad_action * (1.0 - a.square())
+        grad_u = alpha_b * 2.0 * pi.action + grad_action * (1.0 - pi.action.square())
         # u depends on log_std through std * noise; log pi has a direct -log_std term.
         grad_log_std = grad_u * pi.std * noise - alpha_b
         grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
-        s_rows = Cache([x[:, b:] for x in actor_cache.inputs])  # only a~ carries a gradient
-        self.actor.backward(s_rows, torch.cat((grad_u, grad_raw), dim=-1), self.actor_grad)
+        actor_grads, grad_actor_pre = self.actor.hidden_backward(
+            [x[:, b:] for x in actor_inputs], torch.cat((grad_u, grad_raw), dim=-1)
+        )  # only a~ carries a gradient to the actor
 
-        # L_alpha = -log_alpha mean(log pi + target_entropy).
-        entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)
-        self.log_alpha_grad.copy_(-entropy_gap)
+        # First layers: the observation rows of the actor and of both critics in one product.
+        grad_s_rows = matmul(s.transpose(1, 2), torch.cat((grad_actor_pre, grad_pre_data), -1))
+        grad_critic_w = torch.cat(
+            (grad_s_rows[..., h:], matmul(a.transpose(1, 2), grad_pre_data)), dim=1
+        )
+        entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)  # L_alpha = -log_alpha gap
+        torch.cat(
+            (
+                torch.cat((grad_s_rows[..., :h].flatten(1), grad_actor_pre.sum(1), *actor_grads), 1).flatten(),
+                torch.cat((one_per_row(grad_critic_w).flatten(1), one_per_row(grad_pre_data.sum(1, keepdim=True)).flatten(1),
+                           *critic_grads), 1).flatten(),
+                -entropy_gap,
+            ),
+            out=self.grad,
+        )  # fmt: skip
         return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha_loss": -self.log_alpha * entropy_gap,
                 "alpha": alpha.view(-1).clone(), "entropy": -pi.log_prob.mean(-1)}  # fmt: skip
 

@@ -1,8 +1,8 @@
 """Batched ReLU MLPs with hand-written backward passes, on flat parameter buffers.
 
-A population of ``count`` independent networks of one shape is evaluated with one ``baddbmm``
-per layer: weights are (count, in, out), inputs (count, batch, in). Parameters live in one flat
-(count, numel) view of a larger buffer, so one optimizer step moves every network of a learner.
+A population of ``count`` independent networks of one shape is evaluated with one batched
+product per layer: weights are (count, in, out), inputs (count, batch, in). Parameters live in
+one flat (count, numel) view of a larger buffer, so one optimizer step moves every network.
 
 Small SAC updates on a CPU are dominated by framework overhead, not arithmetic (see
 ``bench/sac.py``); computing gradients by hand (three products per layer) instead of through
@@ -37,13 +37,6 @@ class MLPSpec:
         return sum(a * b for a, b in self.shapes)
 
 
-@dataclass
-class Cache:
-    """What a forward pass keeps for its backward pass: each layer's input."""
-
-    inputs: list[torch.Tensor]
-
-
 class FlatMLP:
     """``count`` independent MLPs stored in ``flat``, a (count, numel) tensor."""
 
@@ -74,47 +67,50 @@ class FlatMLP:
             offset += a * b
         return list(zip(views[0::2], views[1::2], strict=True))
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, Cache]:
-        """x: (count, batch, in) -> (count, batch, out), and the cache for ``backward``."""
-        inputs = []
-        for i, (weight, bias) in enumerate(self.views):
+    def hidden_forward(self, pre: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The layers after the first, from the first layer's pre-activation ``pre``
+        (count, batch, hidden[0]); returns the output and each of these layers' inputs.
+
+        The first layer is left to the caller, who may share its product between networks
+        that read the same input (see ``transfer.sac``)."""
+        inputs, x = [], pre
+        for weight, bias in self.views[1:]:
+            x = torch.relu(x)
             inputs.append(x)
-            x = torch.baddbmm(bias, x, weight)
-            if i < len(self.views) - 1:
-                x = torch.relu(x)
-        return x, Cache(inputs)
+            x = matmul(x, weight) + bias
+        return x, inputs
 
-    def backward(self, cache: Cache, grad_out: torch.Tensor, grad_flat: torch.Tensor | None = None,
-                 param_rows: slice = slice(None), input_rows: slice | None = None) -> torch.Tensor | None:  # fmt: skip
-        """Backpropagate ``grad_out`` (dLoss/doutput, (count, batch, out)).
+    def hidden_backward(self, inputs: list[torch.Tensor], grad_out: torch.Tensor,
+                        param_rows: slice = slice(None)) -> tuple[list[torch.Tensor], torch.Tensor]:  # fmt: skip
+        """Backpropagate ``grad_out`` (dLoss/doutput) through the layers after the first.
 
-        The parameter gradient, from the batch rows ``param_rows`` only, is written into
-        ``grad_flat`` (count, numel) when given. dLoss/dinput of the rows ``input_rows`` is
-        returned when asked for. Restricting rows lets one pass serve two losses: one that
-        trains these weights and one that only needs gradients through them.
+        Returns the flattened (count, -1) gradients of these layers' parameters, in storage order,
+        from the batch rows ``param_rows`` only, and dLoss/d``pre`` of every row. Restricting the
+        rows lets one pass serve two losses: one that trains these weights and one that only
+        needs gradients through them.
         """
         grads: list[torch.Tensor] = []
         g = grad_out
-        for i in range(len(self.views) - 1, -1, -1):
-            weight = self.views[i][0]
-            x = cache.inputs[i]
-            if grad_flat is not None:
-                g_rows = g[:, param_rows]
-                grads.append(g_rows.sum(1, keepdim=True).flatten(1))
-                grads.append(torch.bmm(x[:, param_rows].transpose(1, 2), g_rows).flatten(1))
-            if i > 0:  # x = relu(previous pre-activation): pass gradient where x > 0
-                g = torch.ops.aten.threshold_backward(torch.bmm(g, weight.transpose(1, 2)), x, 0.0)
-            elif input_rows is not None:
-                g = torch.bmm(g[:, input_rows], weight.transpose(1, 2))
-        if grad_flat is not None:
-            torch.cat(grads[::-1], dim=1, out=grad_flat)
-        return g if input_rows is not None else None
+        for (weight, _), x in zip(self.views[:0:-1], inputs[::-1], strict=True):
+            g_rows = g[:, param_rows]
+            grads.append(g_rows.sum(1))
+            grads.append(matmul(x[:, param_rows].transpose(1, 2), g_rows).flatten(1))
+            g = torch.ops.aten.threshold_backward(matmul(g, weight.transpose(1, 2)), x, 0.0)
+        return grads[::-1], g
+
+
+def matmul(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Batched product (count, rows, k) @ (count, k, cols); a plain 2-D product when count is 1,
+    which runs faster than a batch of one."""
+    if x.shape[0] == w.shape[0] == 1:
+        return torch.mm(x[0], w[0]).unsqueeze(0)
+    return torch.bmm(x, w)
 
 
 def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     """Forward pass only, for acting: x (count, batch, in) -> (count, batch, out)."""
     for i, (weight, bias) in enumerate(layers):
-        x = torch.baddbmm(bias, x, weight)
+        x = matmul(x, weight) + bias
         if i < len(layers) - 1:
             x = torch.relu(x)
     return x

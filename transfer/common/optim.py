@@ -1,36 +1,52 @@
-"""Adam on one flat parameter tensor, with a step size per element.
+"""Adam on one flat parameter tensor, made of consecutive segments with their own step sizes.
 
 Every parameter of a population of learners (actors, critics, temperatures) lives in one
-buffer, so a whole optimizer step is seven elementwise operations; per-element step sizes let
-the actor, critics and temperature keep their own rates. Same update as ``torch.optim.Adam``
-(Kingma and Ba 2015, bias-corrected, no weight decay).
+buffer, so a whole optimizer step is one fused kernel per run of equal step sizes (one in all
+with the default rates) instead of one per tensor. Same update as ``torch.optim.Adam``
+(Kingma and Ba 2015, bias-corrected, no weight decay); it runs on ``torch._fused_adam_``, the
+kernel behind ``torch.optim.Adam(fused=True)``.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 
 
 class FlatAdam:
-    def __init__(self, params: torch.Tensor, lr: torch.Tensor, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:  # fmt: skip
-        if params.shape != lr.shape:
-            raise ValueError("one step size per parameter")
-        self.params, self.lr, self.betas, self.eps = params, lr, betas, eps
+    def __init__(self, params: torch.Tensor, segments: Sequence[tuple[int, float]],
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:  # fmt: skip
+        """``segments``: (size, step size) of consecutive parts of ``params``, in order."""
+        if params.dim() != 1 or sum(size for size, _ in segments) != params.numel():
+            raise ValueError("the segments must cover the flat parameter tensor exactly")
+        self.params, self.betas, self.eps = params, betas, eps
         self.exp_avg = torch.zeros_like(params)
         self.exp_avg_sq = torch.zeros_like(params)
-        self.steps = 0
+        self.step_count = torch.zeros((), dtype=torch.float32, device=params.device)
+        merged: list[list] = []  # [start, size, lr], neighbours with equal rates joined
+        start = 0
+        for size, lr in segments:
+            if merged and merged[-1][2] == lr:
+                merged[-1][1] += size
+            elif size:
+                merged.append([start, size, float(lr)])
+            start += size
+        self.groups = [(slice(s, s + size), lr) for s, size, lr in merged]
+
+    @property
+    def steps(self) -> int:
+        return int(self.step_count)
 
     @torch.no_grad()
     def step(self, grad: torch.Tensor) -> None:
+        self.step_count += 1
         beta1, beta2 = self.betas
-        self.steps += 1
-        self.exp_avg.lerp_(grad, 1 - beta1)
-        self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-        bias1 = 1 - beta1**self.steps
-        bias2_sqrt = (1 - beta2**self.steps) ** 0.5
-        denom = (self.exp_avg_sq.sqrt() / bias2_sqrt).add_(self.eps)
-        self.params.addcdiv_(self.exp_avg * self.lr, denom, value=-1 / bias1)
+        for part, lr in self.groups:
+            torch._fused_adam_([self.params[part]], [grad[part]], [self.exp_avg[part]],
+                               [self.exp_avg_sq[part]], [], [self.step_count], lr=lr, beta1=beta1,
+                               beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
+                               maximize=False)  # fmt: skip
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {
@@ -42,4 +58,4 @@ class FlatAdam:
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
-        self.steps = int(state["steps"])
+        self.step_count.fill_(int(state["steps"]))
