@@ -7,7 +7,8 @@ replay buffer pre-filled with random transitions, only ``update`` timed):
   ``SACConfig(compile=True)``, at 1 and 2 torch threads (the summary takes the best of each);
 - Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
 - the machine's matrix-product rate (a large float32 matmul) and the arithmetic floor of one
-  update it implies (the update's multiply-adds / that rate).
+  update it implies (the products the update needs, ``update_flops``, at that rate); the
+  distance to it is given for the fastest configuration and for each thread count.
 
 Run: ``python bench/sac.py [--seconds S]``. The last line is one JSON object.
 Stable-Baselines3 is a bench-only dependency (``pip install -e ".[bench]"``).
@@ -81,20 +82,39 @@ def matmul_gflops(seconds: float, size: int = 1024) -> float:
 
 
 def update_flops() -> float:
-    """Floating-point operations of one SAC update at these sizes (multiply-adds x 2).
+    """Floating-point operations of the products one SAC update needs (multiply-adds x 2).
 
-    Forward: critics on (s, a), target critics and actor on s', actor and critics on (s, a~):
-    6 critic passes and 2 actor passes. Backward: 2x forward for the two trained critics,
-    1x (input gradients only) for the two critics in the actor loss, 2x for the actor on s.
+    Counted as ``transfer.sac`` computes the update, with nothing it can skip: the observation
+    rows of the actor's and both critics' first layers are one product with s (shared by the
+    critics' (s, a) and (s, a~) passes) and one with s' (actor and target critics); the actor
+    runs over [s'; s], the critics over [(s, a); (s, a~)], the target critics over (s', a').
+    Backward: parameter gradients from the rows that train (s, a) for the critics, s for the
+    actor), input gradients down to the first layer, and to a~ through the critics' action rows;
+    no gradient of the observation inputs. Elementwise work is not counted.
     """
+    h = HIDDEN[0]
 
     def macs(sizes):  # fmt: skip
         return sum(a * b for a, b in itertools.pairwise(sizes))
 
-    critic, actor = macs((OBS + ACT, *HIDDEN, 1)), macs((OBS, *HIDDEN, 2 * ACT))
-    forward = 6 * critic + 2 * actor
-    backward = 2 * 2 * critic + 2 * critic + 2 * actor
-    return 2.0 * BATCH * (forward + backward)
+    actor_rest, critic_rest = macs((*HIDDEN, 2 * ACT)), macs((*HIDDEN, 1))  # after layer 0
+    first_rows = 2 * OBS * 3 * h  # s @ [actor | critic 1 | critic 2], s' @ [actor | targets]
+    forward = (
+        first_rows
+        + 2 * actor_rest  # actor over [s'; s]
+        + ACT * 2 * h
+        + 2 * critic_rest  # target critics on (s', a')
+        + 2 * (ACT * 2 * h + 2 * critic_rest)
+    )  # critics on (s, a) and (s, a~)
+    backward = (
+        2 * critic_rest
+        + 2 * 2 * critic_rest  # critics: parameters (s, a); inputs, both halves
+        + ACT * 2 * h
+        + 2 * h * ACT  # action rows: parameters (s, a); gradient to a~
+        + 2 * actor_rest  # actor on s: parameters and inputs
+        + OBS * 3 * h
+    )  # observation rows of all first layers: parameters
+    return 2.0 * BATCH * (forward + backward)  # fmt: skip
 
 
 def main() -> None:
@@ -120,12 +140,18 @@ def main() -> None:
         key = max(keys, key=results.__getitem__)
         return results[key], key
 
+    def best_at(threads: int) -> float:  # fastest single learner at this thread count
+        return max(results[f"{v}_1_{threads}t"] for v in ("eager", "compiled"))
+
+    def floor_at(threads: int) -> float:
+        return results[f"matmul_gflops_{threads}t"] * 1e9 / flops
+
+    flops = update_flops()
     single, single_key = best(1)
     population_8, population_8_key = best(8)
     sb3 = max(results["sb3_1t"], results["sb3_2t"])
     threads = int(single_key.split("_")[-1][0])
-    flops = update_flops()
-    floor = results[f"matmul_gflops_{threads}t"] * 1e9 / flops
+    floor = floor_at(threads)
     summary = {
         "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, torch {torch.__version__}",
         "ours_updates_per_s": round(single, 1),
@@ -140,6 +166,7 @@ def main() -> None:
         "matmul_gflops": round(results[f"matmul_gflops_{threads}t"], 1),
         "floor_updates_per_s": round(floor, 1),
         "ours_vs_floor": round(floor / single, 2),
+        "ours_vs_floor_by_threads": {t: round(floor_at(t) / best_at(t), 2) for t in (1, 2)},
         "raw": {k: round(v, 1) for k, v in results.items()},
     }
     print(f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "

@@ -90,6 +90,9 @@ class SACConfig:
     """gradient updates per env step"""
     device: str = "cpu"
     """torch device of the networks ('cuda' for a GPU)"""
+    flush_denormals: bool = True
+    """treat denormal floats as zero on the CPU, for the whole process: second moments of
+    units that stopped learning decay into denormals, and each Adam step then gets 3x slower"""
     compile: bool = False
     """compile the gradient computation with torch.compile: about 30% faster updates on a CPU,
     after about 30 s of compilation on the first update (falls back to eager if it fails)"""
@@ -116,6 +119,8 @@ class SAC:
         self.seeds = [int(s) for s in seeds]
         self.n = n = len(self.seeds)
         self.device = torch.device(config.device)
+        if config.flush_denormals:
+            torch.set_flush_denormal(True)
         self.envs = [envs.make(self.env_id) for _ in self.seeds]
         space = self.envs[0].action_space
         if not isinstance(space, gym.spaces.Box):

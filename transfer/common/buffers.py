@@ -37,6 +37,11 @@ class ReplayBuffer:
         self.terminated = np.zeros((members, capacity), dtype=np.float32)
         self.position = 0  # members add in lockstep, one transition each per env step
         self.size = 0
+        # Torch views of the same memory with members and slots flattened: one gather per field.
+        self._tables = {
+            name: torch.from_numpy(getattr(self, name)).flatten(0, 1) for name in FIELDS
+        }
+        self._member_offsets = np.arange(members)[:, None] * capacity
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
             next_obs: np.ndarray, terminated: np.ndarray) -> None:  # fmt: skip
@@ -54,12 +59,14 @@ class ReplayBuffer:
                device: torch.device | str = "cpu") -> Batch:  # fmt: skip
         """Uniform minibatch; member i's indices come from ``rngs[i]`` alone."""
         index = np.stack([rng.integers(0, self.size, size=batch_size) for rng in rngs])
-        members = np.arange(self.members)[:, None]
+        rows = torch.from_numpy((index + self._member_offsets).ravel())
 
-        def take(array: np.ndarray) -> torch.Tensor:
-            return torch.from_numpy(array[members, index]).to(device, non_blocking=True)
+        def take(name: str) -> torch.Tensor:
+            table = self._tables[name]  # one row per stored transition of every member
+            picked = table.index_select(0, rows).view(self.members, batch_size, *table.shape[1:])
+            return picked.to(device, non_blocking=True)
 
-        return Batch(*(take(getattr(self, name)) for name in FIELDS))
+        return Batch(*(take(name) for name in FIELDS))
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name)[:, : self.size] for name in FIELDS}
