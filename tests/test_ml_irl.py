@@ -15,14 +15,14 @@ from transfer.sac import SAC, SACConfig
 @pytest.fixture(scope="module")
 def demos() -> Demonstrations:
     torch.set_num_threads(1)
-    expert = SAC("Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000)).learn(
-        5_000
-    )
+    expert = SAC(
+        "Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000, compile=False)
+    ).learn(5_000)
     return collect(expert.policy(0), "Pendulum-v1", episodes=4, seed=0)
 
 
 def config(**overrides) -> MLIRLConfig:
-    sac = SACConfig(learning_starts=200, buffer_size=10_000, batch_size=128)
+    sac = SACConfig(learning_starts=200, buffer_size=10_000, batch_size=128, compile=False)
     return MLIRLConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (32, 32), "reward_lr": 3e-3, "sac": sac,
                           **overrides})  # fmt: skip
 

@@ -195,7 +195,7 @@ def test_help_explains_the_commands() -> None:
 def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     tmp_path, registry_env
 ) -> None:
-    result = command("transfer.irl", "--iterations", "2", "--sac-steps", "500", "--held-out-episodes", "1",
+    result = command("transfer.irl", "--iterations", "2", "--sac-steps", "500", "--held-out-episodes", "1", "--eager",
                      "--out", str(tmp_path / "irl"), env=registry_env)  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "irl" / "result.json").read_text())

@@ -16,7 +16,13 @@ from transfer.sac import SAC, SACConfig
 
 def small_config(**overrides) -> SACConfig:
     return SACConfig(
-        **{"learning_starts": 200, "buffer_size": 5_000, "batch_size": 64, **overrides}
+        **{
+            "learning_starts": 200,
+            "buffer_size": 5_000,
+            "batch_size": 64,
+            "compile": False,
+            **overrides,
+        }
     )
 
 
@@ -83,7 +89,9 @@ def test_flat_adam_matches_torch_adam() -> None:
 
 def test_sac_learns_pendulum() -> None:
     torch.set_num_threads(1)
-    agent = SAC("Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000))
+    agent = SAC(
+        "Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000, compile=False)
+    )
     agent.learn(6_000)
     returns = evaluate(agent.policy(0), "Pendulum-v1", episodes=10, seed=100)
     assert returns.mean() >= -300, returns

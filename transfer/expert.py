@@ -60,6 +60,9 @@ def build_parser() -> ArgumentParser:
         "--final-episodes", type=int, default=20, help="episodes of the final evaluation"
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--eager", action="store_true", help="no torch.compile (saves 5-30 s on short runs)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     numeric = {"int": int, "float": float}
     for f in fields(SACConfig):
@@ -84,7 +87,8 @@ def main(args) -> int:
             f.name: getattr(args, f"sac_{f.name}")
             for f in fields(SACConfig)
             if hasattr(args, f"sac_{f.name}")
-        }
+        },
+        compile=not args.eager,
     )
     latest = latest_checkpoint(out / "checkpoints")
     if latest is not None:

@@ -62,6 +62,9 @@ def build_parser() -> ArgumentParser:
         "--out", type=Path, required=True, help="output folder (resumed if it holds a checkpoint)"
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--eager", action="store_true", help="no torch.compile (saves 5-30 s on short runs)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -76,6 +79,7 @@ def main(args) -> int:
     else:
         config = MLIRLConfig(iterations=args.iterations, sac_steps=args.sac_steps, reward_inputs=args.inputs,
                              agent_episodes=max(1, min(5, args.sac_steps // 500)))  # fmt: skip
+        config.sac.compile = not args.eager
         try:
             learner = MLIRL(args.env, demos, args.seeds, config)
         except ValueError as error:

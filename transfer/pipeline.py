@@ -213,8 +213,8 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     config.ml_irl.sac_steps = schedule.sac_steps
     if args.budget == "smoke":
         config.ml_irl.agent_episodes = 1
-        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000)
-        config.sac = SACConfig(learning_starts=500, buffer_size=20_000)
+        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+        config.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep:

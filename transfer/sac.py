@@ -93,9 +93,10 @@ class SACConfig:
     flush_denormals: bool = True
     """treat denormal floats as zero on the CPU, for the whole process: second moments of
     units that stopped learning decay into denormals, and each Adam step then gets 3x slower"""
-    compile: bool = False
-    """compile the gradient computation with torch.compile: about 30% faster updates on a CPU,
-    after about 30 s of compilation on the first update (falls back to eager if it fails)"""
+    compile: bool = True
+    """compile the gradient computation with torch.compile: about 40% faster updates on a CPU,
+    after 5-30 s of compilation on the first update (falls back to eager if it fails); turn
+    it off for short runs such as tests"""
 
 
 @dataclass
