@@ -6,7 +6,8 @@ replay buffer pre-filled with random transitions, only ``update`` timed):
 - this SAC, one learner and populations of 4 and 8 (learner-updates/s), eager and with
   ``SACConfig(compile=True)``, at 1 and 2 torch threads (the summary takes the best of each);
 - Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
-- the machine's matrix-product rate (a large float32 matmul) and the arithmetic floor of one
+- the machine's matrix-product rate (a large float32 matmul; the best of seven samples spread
+  over the run, since the load of a shared machine varies) and the arithmetic floor of one
   update it implies (the products the update needs, ``update_flops``, at that rate); the
   distance to it is given for the fastest configuration and for each thread count.
 
@@ -125,15 +126,20 @@ def main() -> None:
     results: dict[str, float] = {}
     for threads in (1, 2):
         torch.set_num_threads(threads)
+        # The machine's matrix-product rate: the best of samples spread over the run.
+        rates = [matmul_gflops(s / 8)]
         results[f"sb3_{threads}t"] = stable_baselines3(s)
-        results[f"matmul_gflops_{threads}t"] = matmul_gflops(s / 4)
         for variant, compile in (("eager", False), ("compiled", True)):
             for members in (1, 4, 8):
+                rates.append(matmul_gflops(s / 8))
                 results[f"{variant}_{members}_{threads}t"] = ours(members, s, compile)
             print(f"{threads} thread(s), {variant}: ours {results[f'{variant}_1_{threads}t']:.0f} updates/s, "
                   f"population 4 {results[f'{variant}_4_{threads}t']:.0f} and 8 {results[f'{variant}_8_{threads}t']:.0f} "
-                  f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}; matmul "
-                  f"{results[f'matmul_gflops_{threads}t']:.1f} GFLOP/s", flush=True)  # fmt: skip
+                  f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}", flush=True)  # fmt: skip
+        results[f"matmul_gflops_{threads}t"] = max(rates)
+        print(
+            f"{threads} thread(s): matmul {max(rates):.1f} GFLOP/s (samples {min(rates):.0f}-{max(rates):.0f})"
+        )
 
     def best(members: int) -> tuple[float, str]:
         keys = [f"{v}_{members}_{t}t" for v in ("eager", "compiled") for t in (1, 2)]
