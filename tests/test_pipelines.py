@@ -149,6 +149,18 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         assert Registry().versions(name) == [1]
 
 
+def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
+    from transfer import data
+    from transfer.pipeline import config_from_json, resolve
+
+    args = data.build_parser().parse_args(["--set", "schedule.irl_iterations=7", "--set", "schedule.sac_steps=900",
+                                           "--out", str(tmp_path / "run")])  # fmt: skip
+    config, run_dir = resolve(args, "data_transfer")
+    assert (config.ml_irl.iterations, config.ml_irl.sac_steps) == (7, 900)
+    saved = config_from_json(json.loads((run_dir / "config.json").read_text()))
+    assert (saved.ml_irl.iterations, saved.schedule.irl_iterations) == (7, 7)
+
+
 def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     cases = [
         (
@@ -161,6 +173,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (
             ("transfer.reward", "--set", "ml_irl.nope=1", "--out", str(tmp_path / "x")),
             "no setting 'nope'",
+        ),
+        (
+            ("transfer.data", "--set", "ml_irl.iterations=5", "--out", str(tmp_path / "x")),
+            "set schedule.irl_iterations",
         ),
     ]
     (tmp_path / "exists").mkdir()

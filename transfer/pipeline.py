@@ -83,6 +83,13 @@ BUDGETS = {
 }  # fmt: skip
 
 
+# ML-IRL settings that come from the schedule, and the schedule setting to change instead.
+SCHEDULED = {
+    "ml_irl.iterations": "schedule.irl_iterations",
+    "ml_irl.sac_steps": "schedule.sac_steps",
+}
+
+
 @dataclass
 class PipelineConfig:
     """Everything a transfer run depends on; saved to ``config.json``."""
@@ -209,8 +216,6 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     config = PipelineConfig(kind=kind, src=args.src, dst=args.dst, seeds=list(args.seeds), budget=args.budget,
                             schedule=schedule, demos=str(args.demos), reward=getattr(args, "reward", None),
                             threads=args.threads)  # fmt: skip
-    config.ml_irl.iterations = schedule.irl_iterations
-    config.ml_irl.sac_steps = schedule.sac_steps
     if args.budget == "smoke":
         config.ml_irl.agent_episodes = 1
         config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
@@ -219,7 +224,11 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         key, sep, value = item.partition("=")
         if not sep:
             raise UsageError(f"--set {item}: use KEY=VALUE")
+        if key in SCHEDULED:
+            raise UsageError(f"--set {key}: the schedule decides it; set {SCHEDULED[key]}")
         apply_override(config, key, value)
+    config.ml_irl.iterations = config.schedule.irl_iterations
+    config.ml_irl.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir
