@@ -54,7 +54,9 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
     for ref in refs:  # the learned rewards are in the registry, intact
-        assert Registry().load(ref).metadata["algorithm"] == "ml_irl"
+        metadata = Registry().load(ref).metadata
+        assert metadata["algorithm"] == "ml_irl"
+        assert metadata["config"]["demonstrations"]["episodes"] == 1  # --demo-episodes' default
     lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert any(line.get("event") == "ml_irl" for line in lines)
     assert any(line.get("event") == "evaluation" for line in lines)
@@ -157,6 +159,7 @@ def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
                                            "--out", str(tmp_path / "run")])  # fmt: skip
     config, run_dir = resolve(args, "data_transfer")
     assert (config.ml_irl.iterations, config.ml_irl.sac_steps) == (7, 900)
+    assert config.demo_episodes == 1  # the paper's single expert trajectory
     saved = config_from_json(json.loads((run_dir / "config.json").read_text()))
     assert (saved.ml_irl.iterations, saved.schedule.irl_iterations) == (7, 7)
 
@@ -177,6 +180,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (
             ("transfer.data", "--set", "ml_irl.iterations=5", "--out", str(tmp_path / "x")),
             "set schedule.irl_iterations",
+        ),
+        (
+            ("transfer.data", "--demo-episodes", "11", "--out", str(tmp_path / "x")),
+            "asked for 11 episodes of 10",
         ),
     ]
     (tmp_path / "exists").mkdir()

@@ -42,7 +42,7 @@ def main(args) -> int:
         pipeline,
         "1_ml_irl_destination",
         config.dst,
-        load_demos(config.demos),
+        load_demos(config.demos, config.demo_episodes),
         evaluate_env=config.dst,
     )
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)

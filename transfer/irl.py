@@ -41,6 +41,12 @@ def build_parser() -> ArgumentParser:
         help="expert demonstrations (.safetensors or .mcap)",
     )
     parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=1,
+        help="expert trajectories the learner sees: the first K episodes of --demos (default 1)",
+    )
+    parser.add_argument(
         "--seeds",
         type=int,
         nargs="+",
@@ -71,7 +77,7 @@ def build_parser() -> ArgumentParser:
 
 def main(args) -> int:
     torch.set_num_threads(args.threads)
-    demos = load_demos(str(args.demos))
+    demos = load_demos(str(args.demos), args.demo_episodes)
     out: Path = args.out
     if (latest := latest_checkpoint(out / "checkpoints")) is not None:
         learner = MLIRL.load(latest, demos)

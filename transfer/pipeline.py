@@ -101,6 +101,9 @@ class PipelineConfig:
     budget: str
     schedule: Budget
     demos: str
+    demo_episodes: int | None = (
+        1  # the expert dataset: the first K episodes of ``demos`` (None: all)
+    )
     reward: list[str] | None = None  # existing registry reward instead of stage 1 (reward transfer)
     ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
@@ -139,6 +142,7 @@ def config_from_json(document: dict[str, Any]) -> PipelineConfig:
     ml_config = MLIRLConfig(**{**ml, "sac": SACConfig(**{**ml["sac"], "hidden": tuple(ml["sac"]["hidden"])}),
                                "reward_hidden": tuple(ml["reward_hidden"]),
                                "obs_indices": tuple(ml["obs_indices"]) if ml["obs_indices"] is not None else None})  # fmt: skip
+    document = {"demo_episodes": None, **document}  # runs from before the setting used them all
     return PipelineConfig(**{**document, "schedule": Budget(**document["schedule"]), "ml_irl": ml_config,
                              "sac": SACConfig(**{**document["sac"], "hidden": tuple(document["sac"]["hidden"])})})  # fmt: skip
 
@@ -176,6 +180,13 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         help="expert demonstrations (default: the shipped Custom-Ant expert)",
     )
     parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=1,
+        help="expert trajectories the learner sees: the first K episodes of --demos "
+        "(default 1, as the paper's Tables 1 and 2)",
+    )
+    parser.add_argument(
         "--out", type=Path, default=None, help="run folder (default: runs/KIND-SRC-DST-BUDGET)"
     )
     parser.add_argument(
@@ -210,11 +221,14 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         raise UsageError(
             f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
         )
-    if not Path(args.demos).exists() and not getattr(args, "reward", None):
-        raise UsageError(f"--demos {args.demos}: no such file")
+    if not getattr(args, "reward", None):
+        if not Path(args.demos).exists():
+            raise UsageError(f"--demos {args.demos}: no such file")
+        load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
     schedule = dataclasses.replace(BUDGETS[args.budget])
     config = PipelineConfig(kind=kind, src=args.src, dst=args.dst, seeds=list(args.seeds), budget=args.budget,
-                            schedule=schedule, demos=str(args.demos), reward=getattr(args, "reward", None),
+                            schedule=schedule, demos=str(args.demos), demo_episodes=args.demo_episodes,
+                            reward=getattr(args, "reward", None),
                             threads=args.threads)  # fmt: skip
     if args.budget == "smoke":
         config.ml_irl.agent_episodes = 1
@@ -234,14 +248,17 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     return config, run_dir
 
 
-def load_demos(path: str) -> Demonstrations:
-    """Demonstrations from a safetensors file (``transfer.expert``) or an MCAP recording."""
+def load_demos(path: str, episodes: int | None = None) -> Demonstrations:
+    """Demonstrations from a safetensors file (``transfer.expert``) or an MCAP recording; only
+    the first ``episodes`` of them when given."""
     try:
         if Path(path).suffix == ".mcap":
-            return read_demonstrations(Path(path))
-        return Demonstrations.load(Path(path))
-    except (storage.CorruptFileError, McapFormatError) as error:
-        raise UsageError(str(error)) from None
+            demos = read_demonstrations(Path(path))
+        else:
+            demos = Demonstrations.load(Path(path))
+        return demos if episodes is None else demos.first(episodes)
+    except (storage.CorruptFileError, McapFormatError, ValueError) as error:
+        raise UsageError(f"--demos {path}: {error}") from None
 
 
 # ---------------------------------------------------------------------------------- stages

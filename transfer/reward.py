@@ -61,7 +61,11 @@ def main(args) -> int:
         if config.ml_irl.reward_inputs != "state":
             pipeline.say("note: a state-action reward is being transferred")
         learned = ml_irl_stage(
-            pipeline, "1_ml_irl_source", config.src, load_demos(config.demos), evaluate_env=None
+            pipeline,
+            "1_ml_irl_source",
+            config.src,
+            load_demos(config.demos, config.demo_episodes),
+            evaluate_env=None,
         )
         refs = learned["rewards"]
         method = f"state-only ML-IRL in {config.src}, rewards {', '.join(refs)}"

@@ -46,6 +46,13 @@ class Demonstrations:
     def returns(self) -> np.ndarray:
         return self.rewards.sum(axis=1)
 
+    def first(self, episodes: int) -> Demonstrations:
+        """The first ``episodes`` episodes: an expert dataset of that many trajectories."""
+        if not 1 <= episodes <= self.episodes:
+            raise ValueError(f"demonstrations: asked for {episodes} episodes of {self.episodes}")
+        arrays = (getattr(self, name)[:episodes] for name in DEMO_FIELDS)
+        return Demonstrations(*arrays, env_id=self.env_id, meta=self.meta)
+
     def save(self, path: Path) -> str:
         """Write a safetensors file (metadata in its header); returns its sha256."""
         tensors = {
