@@ -146,16 +146,13 @@ class SAC:
         critic_spec = MLPSpec((self.obs_dim + self.act_dim, *hidden, 1))
         sizes = [n * actor_spec.numel, 2 * n * critic_spec.numel, n]
         self.params = torch.zeros(sum(sizes), device=self.device)
-        self.grad = torch.zeros_like(self.params)
+        self.grad = torch.zeros_like(self.params)  # written whole by compute_gradients
         actor_p, critic_p, self.log_alpha = self.params.split(sizes)
-        actor_g, critic_g, self.log_alpha_grad = self.grad.split(sizes)
         self.actor = FlatMLP(actor_spec, actor_p.view(n, -1)).init_(self.torch_gens)
-        self.actor_grad = actor_g.view(n, -1)
         # critic rows: [critic 1 of each learner | critic 2 of each learner]
         self.critic = FlatMLP(critic_spec, critic_p.view(2 * n, -1)).init_(
             [*self.torch_gens, *self.torch_gens]
         )
-        self.critic_grad = critic_g.view(2 * n, -1)
         self.critic_target = FlatMLP(critic_spec, self.critic.flat.clone())
         self.log_alpha.fill_(math.log(config.alpha))
         rates = (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0)
