@@ -334,6 +334,16 @@ def batched_reward_fn(net_list: list[nets.RewardNet]) -> Callable:
     return reward_fn
 
 
+def recorded_reward(net: nets.RewardNet) -> Callable[[np.ndarray, np.ndarray], float]:
+    """The learned r(s) of one step as a float, for recordings (no autograd)."""
+
+    def reward(obs: np.ndarray, action: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(net(torch.as_tensor(obs, dtype=torch.float32)))
+
+    return reward
+
+
 def train_and_evaluate(
     run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
 ) -> dict[str, Any]:
@@ -372,7 +382,7 @@ def train_and_evaluate(
     with TrajectoryWriter(folder / "final-episode.mcap", agent.env_id, seed=cfg.seeds[0], policy=f"{stage} (deterministic)",
                           steps=agent.steps) as recorder:  # fmt: skip
         evaluate(agent.policy(0), env, 1, seed=1_000_000, recorder=recorder,
-                 learned_reward=(lambda o, a: float(net(torch.as_tensor(o, dtype=torch.float32)))) if net else None)  # fmt: skip
+                 learned_reward=recorded_reward(net) if net else None)  # fmt: skip
     result = run.finish(stage, {"curve": curve, "final": curve[-1]})
     (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
@@ -438,7 +448,7 @@ def ml_irl_stage(
                                   seed=cfg.seeds[0], policy="ml_irl agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
                 policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
                 evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=2_000_000, recorder=recorder,
-                         learned_reward=lambda o, a: float(net(torch.as_tensor(o, dtype=torch.float32))))  # fmt: skip
+                         learned_reward=recorded_reward(net))  # fmt: skip
         if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
             point = {"iteration": learner.iteration, "step": learner.agent.steps,
                      **evaluate_members(learner.agent, evaluate_env, cfg.schedule.eval_episodes, seed=1_000_000)}  # fmt: skip
