@@ -89,7 +89,7 @@ def update_flops() -> float:
     rows of the actor's and both critics' first layers are one product with s (shared by the
     critics' (s, a) and (s, a~) passes) and one with s' (actor and target critics); the actor
     runs over [s'; s], the critics over [(s, a); (s, a~)], the target critics over (s', a').
-    Backward: parameter gradients from the rows that train (s, a) for the critics, s for the
+    Backward: parameter gradients from the rows that train ((s, a) for the critics, s for the
     actor), input gradients down to the first layer, and to a~ through the critics' action rows;
     no gradient of the observation inputs. Elementwise work is not counted.
     """
@@ -99,22 +99,17 @@ def update_flops() -> float:
         return sum(a * b for a, b in itertools.pairwise(sizes))
 
     actor_rest, critic_rest = macs((*HIDDEN, 2 * ACT)), macs((*HIDDEN, 1))  # after layer 0
-    first_rows = 2 * OBS * 3 * h  # s @ [actor | critic 1 | critic 2], s' @ [actor | targets]
-    forward = (
-        first_rows
-        + 2 * actor_rest  # actor over [s'; s]
-        + ACT * 2 * h
-        + 2 * critic_rest  # target critics on (s', a')
-        + 2 * (ACT * 2 * h + 2 * critic_rest)
-    )  # critics on (s, a) and (s, a~)
-    backward = (
-        2 * critic_rest
-        + 2 * 2 * critic_rest  # critics: parameters (s, a); inputs, both halves
-        + ACT * 2 * h
-        + 2 * h * ACT  # action rows: parameters (s, a); gradient to a~
-        + 2 * actor_rest  # actor on s: parameters and inputs
-        + OBS * 3 * h
-    )  # observation rows of all first layers: parameters
+    # Per sampled transition. First layers' observation rows: s @ [actor | critic 1 | critic 2]
+    # and s' @ [actor | target 1 | target 2]; both critics' action rows: ACT x 2h.
+    first_rows, action_rows = 2 * OBS * 3 * h, ACT * 2 * h
+    actor = 2 * actor_rest  # actor after its first layer, over [s'; s]
+    target = action_rows + 2 * critic_rest  # target critics on (s', a')
+    critics = 2 * (action_rows + 2 * critic_rest)  # critics on (s, a) and (s, a~)
+    forward = first_rows + actor + target + critics
+    critics_back = 2 * critic_rest + 2 * 2 * critic_rest  # parameters from (s, a); inputs of both
+    action_back = 2 * action_rows  # action rows' parameters from (s, a); the gradient to a~
+    actor_back = 2 * actor_rest  # actor on s: parameters and input gradients
+    backward = critics_back + action_back + actor_back + OBS * 3 * h  # + observation rows
     return 2.0 * BATCH * (forward + backward)  # fmt: skip
 
 
@@ -123,6 +118,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="timing window per measurement")
     args = parser.parse_args()
     s = args.seconds
+    torch.set_flush_denormal(True)  # as SAC sets it, for every contender alike
     results: dict[str, float] = {}
     for threads in (1, 2):
         torch.set_num_threads(threads)

@@ -227,3 +227,11 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     artifact = Registry().load(entry["reward"])
     assert artifact.metadata["metrics"]["held_out_correlation"] == entry["held_out_correlation"]
     assert artifact.metadata["iteration"] == 2 and artifact.metadata["inputs"] == "state"
+    assert artifact.metadata["config"]["demonstrations"]["episodes"] == 1
+    # A resumed run keeps its expert dataset: asking for another one is refused.
+    again = command(
+        "transfer.irl", "--demo-episodes", "3", "--out", str(tmp_path / "irl"), env=registry_env
+    )
+    assert again.returncode == 2 and "was started with --demo-episodes 1" in again.stderr, (
+        again.stderr
+    )

@@ -27,6 +27,7 @@ from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.ml_irl import MLIRL, MLIRLConfig, reward_correlation
 from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.rollouts import Demonstrations
 
 
 def build_parser() -> ArgumentParser:
@@ -43,8 +44,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--demo-episodes",
         type=int,
-        default=1,
-        help="expert trajectories the learner sees: the first K episodes of --demos (default 1)",
+        default=None,
+        help="expert trajectories the learner sees: the first K episodes of --demos (default 1; "
+        "a resumed run keeps the dataset it started with)",
     )
     parser.add_argument(
         "--seeds",
@@ -75,11 +77,33 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
+def expert_dataset(args, resuming: bool) -> Demonstrations:
+    """The run's demonstrations, recorded in ``OUT/demos.json`` at its start and kept on resume."""
+    record = args.out / "demos.json"
+    if resuming:  # runs from before the record drew from every episode
+        saved = (
+            storage.read_json(record)
+            if record.exists()
+            else {"demos": str(args.demos), "episodes": None}
+        )
+        if args.demo_episodes not in (None, saved["episodes"]):
+            raise UsageError(
+                f"{args.out} was started with --demo-episodes {saved['episodes'] or 'all'}"
+            )
+        return load_demos(saved["demos"], saved["episodes"])
+    episodes = 1 if args.demo_episodes is None else args.demo_episodes
+    demos = load_demos(str(args.demos), episodes)
+    args.out.mkdir(parents=True, exist_ok=True)
+    storage.atomic_write_json(record, {"demos": str(args.demos), "episodes": episodes})
+    return demos
+
+
 def main(args) -> int:
     torch.set_num_threads(args.threads)
-    demos = load_demos(str(args.demos), args.demo_episodes)
     out: Path = args.out
-    if (latest := latest_checkpoint(out / "checkpoints")) is not None:
+    latest = latest_checkpoint(out / "checkpoints")
+    demos = expert_dataset(args, resuming=latest is not None)
+    if latest is not None:
         learner = MLIRL.load(latest, demos)
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:

@@ -335,11 +335,13 @@ def batched_reward_fn(net_list: list[nets.RewardNet]) -> Callable:
 
 
 def recorded_reward(net: nets.RewardNet) -> Callable[[np.ndarray, np.ndarray], float]:
-    """The learned r(s) of one step as a float, for recordings (no autograd)."""
+    """The learned r(s) or r(s, a) of one step as a float, for recordings (no autograd)."""
+    with_action = net.spec.inputs == "state_action"
 
     def reward(obs: np.ndarray, action: np.ndarray) -> float:
+        actions = torch.as_tensor(action, dtype=torch.float32) if with_action else None
         with torch.no_grad():
-            return float(net(torch.as_tensor(obs, dtype=torch.float32)))
+            return float(net(torch.as_tensor(obs, dtype=torch.float32), actions))
 
     return reward
 

@@ -94,9 +94,9 @@ class SACConfig:
     """treat denormal floats as zero on the CPU, for the whole process: second moments of
     units that stopped learning decay into denormals, and each Adam step then gets 3x slower"""
     compile: bool = True
-    """compile the gradient computation with torch.compile: about 40% faster updates on a CPU,
-    after 5-30 s of compilation on the first update (falls back to eager if it fails); turn
-    it off for short runs such as tests"""
+    """compile the gradient computation with torch.compile: 1.6x faster updates at one thread and
+    1.8x at two on a CPU (``bench/sac.py``), after 5-30 s of compilation on the first update
+    (falls back to eager if it fails); turn it off for short runs such as tests"""
 
 
 @dataclass
