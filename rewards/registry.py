@@ -66,6 +66,21 @@ class Artifact:
         return f"{self.name}@{self.version}"
 
 
+def load_folder(folder: Path) -> Artifact:
+    """Load one artifact folder (``reward.json`` + ``reward.safetensors``: a registry version or an
+    exported copy), checking its format and the weights' sha256."""
+    folder = Path(folder)
+    metadata = storage.read_json(folder / METADATA)
+    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
+        raise RegistryError(f"{folder}: not a reward artifact")
+    try:
+        tensors, _ = storage.load_tensors(folder / WEIGHTS, metadata["sha256"])
+        net = RewardNet.from_tensors(RewardSpec.from_json(metadata["spec"]), tensors)
+    except (storage.CorruptFileError, KeyError, TypeError, ValueError) as error:
+        raise RegistryError(f"{folder}: damaged reward artifact: {error}") from None
+    return Artifact(metadata["name"], int(metadata["version"]), net, metadata)
+
+
 class Registry:
     def __init__(self, root: Path | str | None = None) -> None:
         self.root = Path(root) if root is not None else default_root()
@@ -165,14 +180,7 @@ class Registry:
 
     def load(self, ref: str) -> Artifact:
         """Load ``name``, ``name@3`` or ``name@latest``, checking format and sha256."""
-        folder = self.path(ref)
-        metadata = self.metadata(ref)
-        try:
-            tensors, _ = storage.load_tensors(folder / WEIGHTS, metadata["sha256"])
-            net = RewardNet.from_tensors(RewardSpec.from_json(metadata["spec"]), tensors)
-        except (storage.CorruptFileError, KeyError, TypeError, ValueError) as error:
-            raise RegistryError(f"reward {ref!r} is damaged: {error}") from None
-        return Artifact(metadata["name"], int(metadata["version"]), net, metadata)
+        return load_folder(self.path(ref))
 
     # ----------------------------------------------------------------------------- exchange
     def export(self, ref: str, destination: Path) -> Path:
@@ -186,16 +194,9 @@ class Registry:
 
     def import_(self, source: Path, name: str | None = None) -> Artifact:
         """Check an exported folder and store it as the next version of its name."""
-        source = Path(source)
-        metadata = storage.read_json(source / METADATA)
-        if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
-            raise RegistryError(f"{source}: not an exported reward artifact")
-        try:
-            tensors, _ = storage.load_tensors(source / WEIGHTS, metadata["sha256"])
-            net = RewardNet.from_tensors(RewardSpec.from_json(metadata["spec"]), tensors)
-        except (storage.CorruptFileError, KeyError, TypeError, ValueError) as error:
-            raise RegistryError(f"{source}: damaged reward artifact: {error}") from None
-        return self.save(name or metadata["name"], net, algorithm=metadata["algorithm"], config=metadata["config"],
+        artifact = load_folder(Path(source))
+        metadata = artifact.metadata
+        return self.save(name or metadata["name"], artifact.net, algorithm=metadata["algorithm"], config=metadata["config"],
                          source_env=metadata["source_env"], iteration=metadata.get("iteration"),
                          metrics=metadata.get("metrics"))  # fmt: skip
 
