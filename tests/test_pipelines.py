@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -93,6 +94,27 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     ):
         demos = read_demonstrations(stages / episode)
         assert demos.rewards.shape == (1, 500)
+    # Every final destination policy and the expert, scored by the true and the learned rewards.
+    agreement = json.loads((tmp_path / "run" / "agreement.json").read_text())
+    assert [(p["policy"], p["seed"]) for p in agreement["policies"]] == [
+        ("SAC on the learned reward", 0), ("SAC on the learned reward", 1),
+        ("SAC on the true reward", 0), ("SAC on the true reward", 1),
+        ("expert (trained in transfer/CustomAnt-v0)", None),
+    ]  # fmt: skip
+    assert all(len(p["learned_returns"]) == 2 for p in agreement["policies"])
+    assert "## Reward agreement" in (tmp_path / "run" / "report.md").read_text()
+    # A copy without checkpoints, holding its rewards as files (as results/ does), scores the same
+    # with an empty registry.
+    copy = tmp_path / "copy"
+    shutil.copytree(
+        tmp_path / "run", copy, ignore=shutil.ignore_patterns("checkpoints", "*.rrd", "*.mcap")
+    )
+    for ref in agreement["rewards"]:
+        Registry().export(ref, copy / "rewards" / ref.split("@")[0])
+    empty = {**registry_env, "TRANSFER_REWARDS_DIR": str(tmp_path / "empty")}
+    rescored = command("transfer.agreement", str(copy), "--episodes", "2", env=empty)
+    assert rescored.returncode == 0, rescored.stderr
+    assert json.loads((copy / "agreement.json").read_text()) == agreement
 
 
 def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, registry_env) -> None:
@@ -113,6 +135,11 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["curves"]["ground_truth"] == results["curves"]["ground_truth"]
     assert not (tmp_path / "again" / "stages" / "2_sac_true_reward" / "checkpoints").exists()
+    scored = json.loads((tmp_path / "again" / "agreement.json").read_text())["policies"]
+    assert [p["policy"] for p in scored].count(
+        "SAC on the true reward"
+    ) == 2  # the reused baseline's
+    assert [p["policy"] for p in scored].count("ML-IRL agent") == 2
     different = command("transfer.data", "--budget", "smoke", "--seeds", "0", "2", "--out", str(tmp_path / "other"),
                         env=registry_env)  # fmt: skip
     assert different.returncode == 0 and "reusing" not in different.stderr

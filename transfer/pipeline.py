@@ -15,6 +15,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -33,6 +34,8 @@ from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
+from transfer.agreement import markdown as agreement_markdown
+from transfer.agreement import run_agreement, save_policies
 from transfer.cli import ArgumentParser, UsageError, env_name
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
@@ -385,6 +388,8 @@ def train_and_evaluate(
                           steps=agent.steps) as recorder:  # fmt: skip
         evaluate(agent.policy(0), env, 1, seed=1_000_000, recorder=recorder,
                  learned_reward=recorded_reward(net) if net else None)  # fmt: skip
+    save_policies(folder / "policies", [agent.policy(m) for m in range(agent.n)], cfg.seeds,
+                  env_id=agent.env_id, steps=agent.steps, stage=stage)  # fmt: skip
     result = run.finish(stage, {"curve": curve, "final": curve[-1]})
     (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
@@ -404,9 +409,16 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     cache = run.dir.parent / "baselines" / digest / "done.json"
     if run.done(stage) is None and cache.exists():
         run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
+        if (cache.parent / "policies").is_dir():
+            shutil.copytree(
+                cache.parent / "policies", run.stage_dir(stage) / "policies", dirs_exist_ok=True
+            )
         return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
     result = train_and_evaluate(run, stage, env, rewards=None)
     if not cache.exists():
+        shutil.copytree(
+            run.stage_dir(stage) / "policies", cache.parent / "policies", dirs_exist_ok=True
+        )
         storage.atomic_write_json(
             cache, {"curve": result["curve"], "final": result["final"], "key": key}
         )
@@ -480,6 +492,8 @@ def ml_irl_stage(
             refs.append(learner.export(registry, name, member=i, metrics=metrics).ref)
         storage.atomic_write_json(exported, {"registry": str(registry.root), "rewards": refs})
     run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
+    save_policies(folder / "policies", [learner.agent.policy(m) for m in range(learner.agent.n)], cfg.seeds,
+                  env_id=learner.agent.env_id, iteration=learner.iteration, stage=stage)  # fmt: skip
     return run.finish(
         stage, {"rewards": refs, "curve": curve, "final": curve[-1] if curve else None}
     )
@@ -543,7 +557,8 @@ def write_report(
     baseline: dict[str, Any],
     extra: dict[str, Any],
 ) -> dict[str, Any]:
-    """results.json, report.md (a Table-2-style table) and curves.png."""
+    """results.json, report.md (a Table-2-style table and the reward agreement of
+    ``transfer.agreement``), agreement.json and curves.png."""
     cfg = run.config
     rows = {}
     for mode in ("deterministic", "stochastic"):
@@ -578,6 +593,8 @@ def write_report(
                      f"{results['paper']['ratio']:.2f} ({PAPER_TABLE_2[cfg.kind]} / {PAPER_TABLE_2['ground_truth']}) |")  # fmt: skip
     lines += ["", f"Method: {method}.", f"Command: `{results['command']}`", f"Machine: {results['machine']}; wall time "
               f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
+    agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
+    lines += ["", agreement_markdown(agreement)]
     (run.dir / "report.md").write_text("\n".join(lines) + "\n")
     plot_curves(run.dir / "curves.png", title, method_result["curve"], baseline["curve"])
     return results

@@ -1,0 +1,264 @@
+"""Does a learned reward still rank behaviour as the true reward does, after the robot changed?
+
+A low true return after reward transfer has two possible causes: the learned reward prefers the
+wrong behaviour in the destination, or SAC did not find the behaviour it prefers. True returns
+alone cannot tell them apart; scoring the same episodes with both rewards can. ``score`` rolls a
+policy out once and scores every visited state with the true and with each learned reward.
+
+``python -m transfer.agreement RUN_DIR`` does this for the final policies of a transfer run (SAC
+on the learned reward, SAC on the true reward, ML-IRL's agent) and for the expert, all in the
+destination, and writes ``agreement.json`` and ``agreement.md``: each policy's true return and
+its return under each seed's learned reward, the rank agreement (Kendall's tau) of the two
+orderings, and the per-step correlation of the two rewards over all visited states. The
+pipelines run it at the end of every run; the command reruns it on any run folder, including the
+ones in ``results/``, whose rewards and policies are files in the folder.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+import assets
+import envs
+from rewards import storage
+from rewards.nets import RewardNet
+from rewards.registry import Registry, RegistryError, load_folder
+from transfer.cli import ArgumentParser, UsageError, run
+from transfer.common.checkpoint import latest_checkpoint
+from transfer.policy import Policy
+from transfer.rollouts import PolicyFn, rollout
+
+#: What each pipeline stage's policies are, for stages whose policies act in the destination.
+STAGE_LABELS = {
+    "sac_learned_reward": "SAC on the learned reward",
+    "sac_true_reward": "SAC on the true reward",
+    "ml_irl_destination": "ML-IRL agent",
+}
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Whole episodes of one policy, scored by the true reward and by learned ones."""
+
+    true_rewards: np.ndarray  # (episodes, steps)
+    learned_rewards: np.ndarray  # (rewards, episodes, steps)
+
+    @property
+    def true_return(self) -> float:
+        return float(self.true_rewards.sum(-1).mean())
+
+    @property
+    def learned_returns(self) -> list[float]:
+        """Mean return under each learned reward."""
+        return self.learned_rewards.sum(-1).mean(-1).tolist()
+
+
+def score(
+    policy: PolicyFn, nets: Sequence[RewardNet], env_name: str, episodes: int, seed: int
+) -> Scores:
+    """Roll ``policy`` out for ``episodes`` whole episodes (episode k reset with ``seed + k``) and
+    score every step with the true reward and with each of ``nets``."""
+    rows: list[list[tuple[np.ndarray, np.ndarray, float]]] = [[] for _ in range(episodes)]
+    for episode, obs, action, reward, _ in rollout(policy, env_name, episodes, seed):
+        rows[episode].append((obs, action, reward))
+    if len({len(r) for r in rows}) != 1:
+        raise ValueError(f"{env_name}: episodes of different lengths; scores need equal ones")
+    obs = torch.as_tensor(np.array([[s[0] for s in r] for r in rows]), dtype=torch.float32)
+    actions = torch.as_tensor(np.array([[s[1] for s in r] for r in rows]), dtype=torch.float32)
+    true = np.array([[s[2] for s in r] for r in rows])
+    with torch.no_grad():
+        learned = [
+            net(obs, actions if net.spec.inputs == "state_action" else None).double().numpy()
+            for net in nets
+        ]
+    return Scores(true, np.stack(learned) if learned else np.zeros((0, *true.shape)))
+
+
+def step_correlation(true: np.ndarray, learned: np.ndarray) -> float:
+    """Pearson correlation of two rewards over the same steps (nan if either is constant)."""
+    true, learned = np.ravel(true), np.ravel(learned)
+    if true.std() == 0 or learned.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(true, learned)[0, 1])
+
+
+def kendall_tau(x: Sequence[float], y: Sequence[float]) -> float:
+    """Kendall's tau-a: (concordant - discordant pairs) / all pairs; 1 when both orders agree."""
+    pairs = list(combinations(range(len(x)), 2))
+    if not pairs:
+        return float("nan")
+    signs = [np.sign(x[i] - x[j]) * np.sign(y[i] - y[j]) for i, j in pairs]
+    return float(np.sum(signs) / len(pairs))
+
+
+# ---------------------------------------------------------------------------------- run folders
+def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
+    """A run's learned rewards: the copies in ``RUN_DIR/rewards/NAME`` when the folder has them
+    (as in ``results/``), else the registry references of ``rewards.json`` or of ``--reward``."""
+    if (run_dir / "rewards.json").exists():
+        refs = storage.read_json(run_dir / "rewards.json")["rewards"]
+    else:
+        refs = storage.read_json(run_dir / "config.json").get("reward") or []
+    if not refs:
+        raise UsageError(f"{run_dir}: no learned rewards (is the run finished?)")
+    registry, loaded = Registry(), []
+    for ref in refs:
+        copy = run_dir / "rewards" / ref.split("@")[0]
+        try:
+            artifact = load_folder(copy) if copy.is_dir() else registry.load(ref)
+        except (RegistryError, storage.CorruptFileError) as error:
+            raise UsageError(str(error)) from None
+        loaded.append(artifact.net)
+    return refs, loaded
+
+
+def save_policies(
+    folder: Path, policies: Sequence[Policy], seeds: Sequence[int], **meta: Any
+) -> None:
+    """A stage's final policies as ``folder/seed-K.{json,safetensors}``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for policy, seed in zip(policies, seeds, strict=True):
+        policy.save(folder / f"seed-{seed}", extra={"seed": seed, **meta})
+
+
+def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
+    """A finished stage's final policies: its ``policies/`` files, those of the baseline it
+    reused, or (runs from before those files) its last checkpoint; None when none is left."""
+    done = storage.read_json(stage / "done.json")
+    for folder in (stage / "policies", Path(done.get("reused_from", stage)) / "policies"):
+        if all((folder / f"seed-{s}.json").exists() for s in seeds):
+            return [Policy.load(folder / f"seed-{s}") for s in seeds]
+    checkpoint = latest_checkpoint(stage / "checkpoints")
+    if checkpoint is None:
+        return None
+    from transfer.sac import SAC  # only for runs without policy files
+
+    agent = SAC.load(checkpoint / "sac")
+    return [agent.policy(member) for member in range(agent.n)]
+
+
+def run_agreement(
+    run_dir: Path, episodes: int = 5, seed: int = 3_000_000, progress: bool = False
+) -> dict[str, Any]:
+    """Score a finished run's final destination policies and the expert; see the module doc."""
+    config = storage.read_json(run_dir / "config.json")
+    dst, seeds = envs.resolve_env_id(config["dst"]), config["seeds"]
+    refs, nets = run_rewards(run_dir)
+    candidates: list[tuple[str, int | None, PolicyFn]] = []
+    notes = []
+    for stage in sorted((run_dir / "stages").glob("*")):
+        label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
+        if label is None or not (stage / "done.json").exists():
+            continue
+        policies = stage_policies(stage, seeds)
+        if policies is None:
+            notes.append(f"{stage.name}: no policies left to score")
+            continue
+        candidates += [(label, s, p) for s, p in zip(seeds, policies, strict=True)]
+    expert = expert_policy(Path(config["demos"]))
+    if expert is not None:
+        candidates.append(
+            (f"expert (trained in {envs.resolve_env_id(config['src'])})", None, expert)
+        )
+    rows = []
+    for label, member_seed, policy in tqdm(
+        candidates, desc="scoring policies", unit="policy", disable=not progress
+    ):
+        scores = score(policy, nets, dst, episodes, seed)
+        rows.append({"policy": label, "seed": member_seed, "true_return": scores.true_return,
+                     "learned_returns": scores.learned_returns,
+                     "step_correlation": [step_correlation(scores.true_rewards, r) for r in scores.learned_rewards],
+                     "_scores": scores})  # fmt: skip
+    true = [r["true_return"] for r in rows]
+    result = {
+        "env_id": dst,
+        "episodes": episodes,
+        "seed": seed,
+        "rewards": refs,
+        "policies": [{k: v for k, v in r.items() if k != "_scores"} for r in rows],
+        "kendall_tau": [kendall_tau(true, [r["learned_returns"][k] for r in rows]) for k in range(len(nets))],
+        "step_correlation": [
+            step_correlation(np.concatenate([r["_scores"].true_rewards.ravel() for r in rows]),
+                             np.concatenate([r["_scores"].learned_rewards[k].ravel() for r in rows]))
+            for k in range(len(nets))
+        ],
+        "notes": notes,
+    }  # fmt: skip
+    storage.atomic_write_json(run_dir / "agreement.json", result)
+    (run_dir / "agreement.md").write_text(markdown(result) + "\n")
+    return result
+
+
+def expert_policy(demos: Path) -> Policy | None:
+    """The policy that produced a demonstrations file, when it lies beside it (the shipped
+    expert); a shipped file named by a run made in another checkout is found in this one."""
+    parts = demos.parts
+    if not demos.exists() and "assets" in parts:
+        inside = parts[
+            len(parts) - parts[::-1].index("assets") :
+        ]  # the path below the last "assets"
+        demos = assets.path(str(Path(*inside)))
+    policy = demos.parent / "policy"
+    return Policy.load(policy) if policy.with_suffix(".json").exists() else None
+
+
+def markdown(result: dict[str, Any]) -> str:
+    refs = result["rewards"]
+    lines = [
+        f"## Reward agreement in {result['env_id']}",
+        "",
+        f"Each final policy, {result['episodes']} episodes (seeds {result['seed']}+k), scored by the true reward "
+        "and by each learned reward (its return under that reward; a learned reward is defined up to shift and "
+        "scale, so compare orderings, not values).",
+        "",
+        "| policy | seed | true return | " + " | ".join(f"learned return, `{r}`" for r in refs) + " |",
+        "|---|---|---|" + "---|" * len(refs),
+    ]  # fmt: skip
+    for row in result["policies"]:
+        seed = "" if row["seed"] is None else str(row["seed"])
+        cells = " | ".join(f"{v:.1f}" for v in row["learned_returns"])
+        lines.append(f"| {row['policy']} | {seed} | {row['true_return']:.1f} | {cells} |")
+    tau = " | ".join(f"{v:+.2f}" for v in result["kendall_tau"])
+    corr = " | ".join(f"{v:+.2f}" for v in result["step_correlation"])
+    lines += [f"| rank agreement with the true return (Kendall's tau) | | | {tau} |",
+              f"| per-step correlation with the true reward, all these states | | | {corr} |"]  # fmt: skip
+    lines += [f"\n{note}" for note in result["notes"]]
+    return "\n".join(lines)
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.agreement", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
+    )
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per policy")
+    parser.add_argument(
+        "--seed", type=int, default=3_000_000, help="episode k is reset with SEED + k"
+    )
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(args) -> int:
+    torch.set_num_threads(args.threads)
+    if not (args.run_dir / "config.json").exists():
+        raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
+    if args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    result = run_agreement(args.run_dir, args.episodes, args.seed, progress=not args.no_progress)
+    print(markdown(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
