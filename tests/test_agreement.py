@@ -28,27 +28,28 @@ def random_policy(seed: int):
 def test_score_scores_every_visited_state_with_both_rewards() -> None:
     nets = [velocity_reward(), velocity_reward(scale=-2.0, shift=1.0)]
     scores = score(random_policy(0), nets, "custom_ant", episodes=2, seed=7)
-    assert scores.true_rewards.shape == (2, 500) and scores.learned_rewards.shape == (2, 2, 500)
+    assert scores.true_rewards.shape == (1000,) and scores.learned_rewards.shape == (2, 1000)
+    np.testing.assert_array_equal(scores.episode, np.repeat([0, 1], 500))
     # The same episodes again (same resets, same actions): the learned reward of each step is the
     # velocity in that step's observation, and the true reward is the env's.
     steps = list(rollout(random_policy(0), "custom_ant", 2, seed=7))
-    velocity = np.array([obs[13] for _, obs, *_ in steps]).reshape(2, 500)
-    true = np.array([reward for *_, reward, _ in steps]).reshape(2, 500)
+    velocity = np.array([obs[13] for _, obs, *_ in steps])
+    true = np.array([reward for *_, reward, _ in steps])
     np.testing.assert_allclose(scores.learned_rewards[0], velocity, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(
         scores.learned_rewards[1], 1.0 - 2.0 * velocity, rtol=1e-5, atol=1e-5
     )
     np.testing.assert_allclose(scores.true_rewards, true)
-    assert scores.true_return == pytest.approx(true.sum(1).mean())
+    assert scores.true_return == pytest.approx(true.sum() / 2)
     assert scores.learned_returns == pytest.approx(
-        [velocity.sum(1).mean(), (1 - 2 * velocity).sum(1).mean()], rel=1e-5
+        [velocity.sum() / 2, (1 - 2 * velocity).sum() / 2], rel=1e-5
     )
     # The true reward's state part is velocity minus small costs: strongly correlated with r_0,
     # anti-correlated with r_1, and correlation ignores shift and scale.
     c0, c1 = (step_correlation(scores.true_rewards, r) for r in scores.learned_rewards)
     assert c0 > 0.9 and c1 == pytest.approx(-c0)
     states = np.array([obs for _, obs, *_ in steps])
-    assert step_correlation(state_reward(states), velocity.ravel()) > 0.99
+    assert step_correlation(state_reward(states), velocity) > 0.99
 
 
 def test_state_action_rewards_see_the_actions() -> None:

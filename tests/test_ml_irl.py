@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from rewards.registry import Registry
-from transfer.ml_irl import MLIRL, MLIRLConfig, reward_correlation
+from transfer.agreement import score, step_correlation
+from transfer.ml_irl import MLIRL, MLIRLConfig
 from transfer.rollouts import Demonstrations, collect
 from transfer.sac import SAC, SACConfig
 
@@ -50,10 +51,11 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
         assert len(record["agent_true_return_deterministic"]) == 2
         assert set(record) >= {"reward_loss", "reward_expert", "reward_agent", "agent_true_return",
                                "learned_true_correlation", "env_steps_per_s"}  # fmt: skip
-    held_out = reward_correlation(
-        learner.reward_net(0), "Pendulum-v1", learner.agent.policy(0), episodes=2, seed=500
+    held_out = score(
+        learner.agent.policy(0), [learner.reward_net(0)], "Pendulum-v1", episodes=2, seed=500
     )
-    assert held_out["states"] == 400 and np.isfinite(held_out["correlation"])
+    assert held_out.true_rewards.shape == (400,)
+    assert np.isfinite(step_correlation(held_out.true_rewards, held_out.learned_rewards[0]))
 
 
 def test_resume_continues_exactly(demos, tmp_path) -> None:

@@ -47,19 +47,23 @@ STAGE_LABELS = {
 
 @dataclass(frozen=True)
 class Scores:
-    """Whole episodes of one policy, scored by the true reward and by learned ones."""
+    """Whole episodes of one policy, every step scored by the true reward and by learned ones."""
 
-    true_rewards: np.ndarray  # (episodes, steps)
-    learned_rewards: np.ndarray  # (rewards, episodes, steps)
+    episode: np.ndarray  # (steps,): the episode of each step
+    true_rewards: np.ndarray  # (steps,)
+    learned_rewards: np.ndarray  # (rewards, steps)
+
+    def _returns(self, rewards: np.ndarray) -> float:
+        return float(np.bincount(self.episode, weights=rewards).mean())
 
     @property
     def true_return(self) -> float:
-        return float(self.true_rewards.sum(-1).mean())
+        return self._returns(self.true_rewards)
 
     @property
     def learned_returns(self) -> list[float]:
         """Mean return under each learned reward."""
-        return self.learned_rewards.sum(-1).mean(-1).tolist()
+        return [self._returns(r) for r in self.learned_rewards]
 
 
 def score(
@@ -67,25 +71,23 @@ def score(
 ) -> Scores:
     """Roll ``policy`` out for ``episodes`` whole episodes (episode k reset with ``seed + k``) and
     score every step with the true reward and with each of ``nets``."""
-    rows: list[list[tuple[np.ndarray, np.ndarray, float]]] = [[] for _ in range(episodes)]
-    for episode, obs, action, reward, _ in rollout(policy, env_name, episodes, seed):
-        rows[episode].append((obs, action, reward))
-    if len({len(r) for r in rows}) != 1:
-        raise ValueError(f"{env_name}: episodes of different lengths; scores need equal ones")
-    obs = torch.as_tensor(np.array([[s[0] for s in r] for r in rows]), dtype=torch.float32)
-    actions = torch.as_tensor(np.array([[s[1] for s in r] for r in rows]), dtype=torch.float32)
-    true = np.array([[s[2] for s in r] for r in rows])
+    steps = [
+        (k, obs, action, reward)
+        for k, obs, action, reward, _ in rollout(policy, env_name, episodes, seed)
+    ]
+    obs = torch.as_tensor(np.array([s[1] for s in steps]), dtype=torch.float32)
+    actions = torch.as_tensor(np.array([s[2] for s in steps]), dtype=torch.float32)
     with torch.no_grad():
         learned = [
             net(obs, actions if net.spec.inputs == "state_action" else None).double().numpy()
             for net in nets
         ]
-    return Scores(true, np.stack(learned) if learned else np.zeros((0, *true.shape)))
+    return Scores(np.array([s[0] for s in steps]), np.array([s[3] for s in steps]),
+                  np.stack(learned) if learned else np.zeros((0, len(steps))))  # fmt: skip
 
 
 def step_correlation(true: np.ndarray, learned: np.ndarray) -> float:
     """Pearson correlation of two rewards over the same steps (nan if either is constant)."""
-    true, learned = np.ravel(true), np.ravel(learned)
     if true.std() == 0 or learned.std() == 0:
         return float("nan")
     return float(np.corrcoef(true, learned)[0, 1])
@@ -132,7 +134,8 @@ def save_policies(
 
 def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
     """A finished stage's final policies: its ``policies/`` files, those of the baseline it
-    reused, or (runs from before those files) its last checkpoint; None when none is left."""
+    reused, or (runs from before those files) its last checkpoint's, which are then saved as its
+    ``policies/``; None when none is left."""
     done = storage.read_json(stage / "done.json")
     for folder in (stage / "policies", Path(done.get("reused_from", stage)) / "policies"):
         if all((folder / f"seed-{s}.json").exists() for s in seeds):
@@ -143,7 +146,10 @@ def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
     from transfer.sac import SAC  # only for runs without policy files
 
     agent = SAC.load(checkpoint / "sac")
-    return [agent.policy(member) for member in range(agent.n)]
+    policies = [agent.policy(member) for member in range(agent.n)]
+    save_policies(stage / "policies", policies, seeds, env_id=agent.env_id, steps=agent.steps,
+                  stage=stage.name, extracted_from=checkpoint.name)  # fmt: skip
+    return policies
 
 
 def run_agreement(
@@ -187,8 +193,8 @@ def run_agreement(
         "policies": [{k: v for k, v in r.items() if k != "_scores"} for r in rows],
         "kendall_tau": [kendall_tau(true, [r["learned_returns"][k] for r in rows]) for k in range(len(nets))],
         "step_correlation": [
-            step_correlation(np.concatenate([r["_scores"].true_rewards.ravel() for r in rows]),
-                             np.concatenate([r["_scores"].learned_rewards[k].ravel() for r in rows]))
+            step_correlation(np.concatenate([r["_scores"].true_rewards for r in rows]),
+                             np.concatenate([r["_scores"].learned_rewards[k] for r in rows]))
             for k in range(len(nets))
         ],
         "notes": notes,

@@ -22,10 +22,11 @@ import torch
 
 from rewards import storage
 from rewards.registry import Registry
+from transfer.agreement import score, step_correlation
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
-from transfer.ml_irl import MLIRL, MLIRLConfig, reward_correlation
+from transfer.ml_irl import MLIRL, MLIRLConfig
 from transfer.pipeline import DEFAULT_DEMOS, load_demos
 from transfer.rollouts import Demonstrations
 
@@ -129,8 +130,10 @@ def main(args) -> int:
     )
     registry, results = Registry(), []
     for member, seed in enumerate(learner.agent.seeds):
-        held_out = reward_correlation(learner.reward_net(member), args.env, learner.agent.policy(member),
-                                      episodes=args.held_out_episodes, seed=5_000_000)  # fmt: skip
+        scores = score(learner.agent.policy(member), [learner.reward_net(member)], args.env,
+                       episodes=args.held_out_episodes, seed=5_000_000)  # fmt: skip
+        held_out = {"correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
+                    "states": len(scores.true_rewards)}  # fmt: skip
         name = args.name or f"ml_irl-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
         artifact = learner.export(
             registry, name, member=member, metrics={"held_out_correlation": held_out["correlation"]}

@@ -27,7 +27,6 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-import envs
 from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry
@@ -289,30 +288,3 @@ class MLIRL:
             rng.bit_generator.state = s
         learner.iteration = meta["iteration"]
         return learner
-
-
-def reward_correlation(
-    net: RewardNet, env_name: str, policy, episodes: int, seed: int
-) -> dict[str, float]:
-    """Pearson correlation of learned and true per-step rewards on fresh (held-out) rollouts."""
-    env = envs.make(env_name)
-    learned, true = [], []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        done = False
-        while not done:
-            action = policy(obs)
-            with torch.no_grad():
-                a = torch.as_tensor(action, dtype=torch.float32)
-                learned.append(
-                    float(
-                        net(
-                            torch.as_tensor(obs, dtype=torch.float32),
-                            a if net.spec.inputs == "state_action" else None,
-                        )
-                    )
-                )
-            obs, reward, terminated, truncated, _ = env.step(action)
-            true.append(float(reward))
-            done = terminated or truncated
-    return {"correlation": float(np.corrcoef(learned, true)[0, 1]), "states": len(true)}
