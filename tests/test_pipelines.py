@@ -115,6 +115,17 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     rescored = command("transfer.agreement", str(copy), "--episodes", "2", env=empty)
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((copy / "agreement.json").read_text()) == agreement
+    # Runs from before the policy files: the policies come from the last checkpoints, and are kept.
+    for folder in (tmp_path / "run" / "stages").glob("*/policies"):
+        shutil.rmtree(folder)
+    rescored = command(
+        "transfer.agreement", str(tmp_path / "run"), "--episodes", "2", env=registry_env
+    )
+    assert rescored.returncode == 0, rescored.stderr
+    assert json.loads((tmp_path / "run" / "agreement.json").read_text()) == agreement
+    assert (
+        tmp_path / "run" / "stages" / "2_sac_learned_reward" / "policies" / "seed-1.json"
+    ).is_file()
 
 
 def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, registry_env) -> None:
