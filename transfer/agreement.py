@@ -137,7 +137,8 @@ def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
     reused, or (runs from before those files) its last checkpoint's, which are then saved as its
     ``policies/``; None when none is left."""
     done = storage.read_json(stage / "done.json")
-    for folder in (stage / "policies", Path(done.get("reused_from", stage)) / "policies"):
+    baseline = stage.parents[2] / "baselines" / Path(done.get("reused_from", "none")).name
+    for folder in (stage / "policies", baseline / "policies"):
         if all((folder / f"seed-{s}.json").exists() for s in seeds):
             return [Policy.load(folder / f"seed-{s}") for s in seeds]
     checkpoint = latest_checkpoint(stage / "checkpoints")
