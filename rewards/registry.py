@@ -27,6 +27,7 @@ from rewards.nets import RewardNet, RewardSpec
 
 FORMAT = "transfer.reward/1"
 WEIGHTS, METADATA = "reward.safetensors", "reward.json"
+PROVENANCE = ("project_version", "project_commit", "project_commits")  # kept on import
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 _REF = re.compile(r"^(?P<name>[^@]+)(?:@(?P<version>\d+|latest))?$")
 
@@ -88,8 +89,12 @@ class Registry:
     # ----------------------------------------------------------------------------- writing
     def save(self, name: str, net: RewardNet, *, algorithm: str, config: dict[str, Any],
              source_env: dict[str, Any], iteration: int | None = None,
-             metrics: dict[str, Any] | None = None) -> Artifact:  # fmt: skip
-        """Store ``net`` as the next version of ``name``; returns the stored artifact."""
+             metrics: dict[str, Any] | None = None, provenance: dict[str, Any] | None = None) -> Artifact:  # fmt: skip
+        """Store ``net`` as the next version of ``name``; returns the stored artifact.
+
+        ``project_version`` and ``project_commit`` name the code that is saving; ``provenance``
+        overrides them with the code that trained the reward (the commit a run started from, or
+        an imported artifact's own) and may add entries (``project_commits``)."""
         if not _NAME.match(name):
             raise RegistryError(f"bad reward name {name!r}: letters, digits, '_', '.', '-' only")
         from rewards import __version__
@@ -109,6 +114,7 @@ class Registry:
             "metrics": metrics or {},
             "project_version": __version__,
             "project_commit": project_commit(),
+            **(provenance or {}),
             "weights": WEIGHTS,
             "sha256": storage.sha256_bytes(data),
         }
@@ -198,7 +204,8 @@ class Registry:
         metadata = artifact.metadata
         return self.save(name or metadata["name"], artifact.net, algorithm=metadata["algorithm"], config=metadata["config"],
                          source_env=metadata["source_env"], iteration=metadata.get("iteration"),
-                         metrics=metadata.get("metrics"))  # fmt: skip
+                         metrics=metadata.get("metrics"),
+                         provenance={k: metadata[k] for k in PROVENANCE if k in metadata})  # fmt: skip
 
     # ----------------------------------------------------------------------------- helpers
     def _parse(self, ref: str) -> tuple[str, int | str | None]:

@@ -71,6 +71,24 @@ def test_resume_continues_exactly(demos, tmp_path) -> None:
     torch.testing.assert_close(resumed.agent.params, learner.agent.params, rtol=0, atol=0)
 
 
+def test_exported_reward_names_the_code_it_was_trained_with(demos, tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr("transfer.ml_irl.project_commit", lambda: "a" * 40)
+    learner = MLIRL("Pendulum-v1", demos, [3], config()).learn(1)
+    learner.save(tmp_path / "ckpt")
+    monkeypatch.setattr("transfer.ml_irl.project_commit", lambda: "b" * 40)  # resumed on newer code
+    resumed = MLIRL.load(tmp_path / "ckpt", demos).learn(1)
+    metadata = resumed.export(Registry(tmp_path / "registry"), "pendulum_ml_irl").metadata
+    assert metadata["project_commit"] == "a" * 40  # where training started, not HEAD at export
+    assert metadata["project_commits"] == ["a" * 40, "b" * 40]
+    # An artifact imported elsewhere keeps that provenance.
+    Registry(tmp_path / "registry").export("pendulum_ml_irl", tmp_path / "exported")
+    imported = Registry(tmp_path / "other").import_(tmp_path / "exported").metadata
+    assert (
+        imported["project_commits"] == ["a" * 40, "b" * 40]
+        and imported["project_commit"] == "a" * 40
+    )
+
+
 @pytest.mark.parametrize("inputs", ["state", "state_action"])
 def test_exported_reward_equals_the_learned_one(demos, tmp_path, inputs: str) -> None:
     learner = MLIRL("Pendulum-v1", demos, [0, 1], config(reward_inputs=inputs)).learn(1)

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
-from rewards.registry import Artifact, Registry
+from rewards.registry import Artifact, Registry, project_commit
 from transfer.common.buffers import Batch
 from transfer.rollouts import Demonstrations, evaluate
 from transfer.sac import SAC, SACConfig
@@ -124,6 +124,8 @@ class MLIRL:
         )
         self.iteration = 0
         self.env_steps_per_s = float("nan")
+        # The code that trains the reward: the commit it started from, and any it was resumed on.
+        self.project_commits = [project_commit()]
 
     # ----------------------------------------------------------------------------- the reward
     def reward(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
@@ -243,8 +245,10 @@ class MLIRL:
             "episodes": self.demos.episodes,
             **self.demos.meta,
         }
+        commits = self.project_commits
+        provenance = {"project_commit": commits[0], "project_commits": commits}
         return registry.save(name, self.reward_net(member), algorithm="ml_irl", config=config, source_env=source_env,
-                             iteration=self.iteration, metrics=metrics)  # fmt: skip
+                             iteration=self.iteration, metrics=metrics, provenance=provenance)  # fmt: skip
 
     def save(self, directory: Path, with_buffer: bool = True) -> None:
         directory = Path(directory)
@@ -258,6 +262,7 @@ class MLIRL:
             "iteration": self.iteration,
             "config": asdict(self.config),
             "rngs": [r.bit_generator.state for r in self.rngs],
+            "project_commits": self.project_commits,
         }
         meta["tensors_sha256"] = storage.save_tensors(directory / "reward.safetensors", tensors)
         storage.atomic_write_json(directory / "ml_irl.json", meta)
@@ -287,4 +292,8 @@ class MLIRL:
         for rng, s in zip(learner.rngs, meta["rngs"], strict=True):
             rng.bit_generator.state = s
         learner.iteration = meta["iteration"]
+        # None: unknown (checkpoints from before the commit was recorded, or no git checkout)
+        learner.project_commits = meta.get("project_commits", [None])
+        if (current := project_commit()) != learner.project_commits[-1]:
+            learner.project_commits.append(current)
         return learner
