@@ -141,7 +141,8 @@ def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
     for folder in (stage / "policies", baseline / "policies"):
         if all((folder / f"seed-{s}.json").exists() for s in seeds):
             return [Policy.load(folder / f"seed-{s}") for s in seeds]
-    checkpoint = latest_checkpoint(stage / "checkpoints")
+    # The first runs kept their checkpoints in the stage folder itself.
+    checkpoint = latest_checkpoint(stage / "checkpoints") or latest_checkpoint(stage)
     if checkpoint is None:
         return None
     from transfer.sac import SAC  # only for runs without policy files
