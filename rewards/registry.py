@@ -77,9 +77,9 @@ def load_folder(folder: Path) -> Artifact:
     try:
         tensors, _ = storage.load_tensors(folder / WEIGHTS, metadata["sha256"])
         net = RewardNet.from_tensors(RewardSpec.from_json(metadata["spec"]), tensors)
+        return Artifact(metadata["name"], int(metadata["version"]), net, metadata)
     except (storage.CorruptFileError, KeyError, TypeError, ValueError) as error:
         raise RegistryError(f"{folder}: damaged reward artifact: {error}") from None
-    return Artifact(metadata["name"], int(metadata["version"]), net, metadata)
 
 
 class Registry:

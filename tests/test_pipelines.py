@@ -107,7 +107,9 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     # with an empty registry.
     copy = tmp_path / "copy"
     shutil.copytree(
-        tmp_path / "run", copy, ignore=shutil.ignore_patterns("checkpoints", "*.rrd", "*.mcap")
+        tmp_path / "run",
+        copy,
+        ignore=shutil.ignore_patterns("checkpoints", "*.rrd", "*.mcap", "agreement.*"),
     )
     for ref in agreement["rewards"]:
         Registry().export(ref, copy / "rewards" / ref.split("@")[0])
@@ -118,9 +120,9 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     # Runs from before the policy files: the policies come from the last checkpoints, and are kept.
     for folder in (tmp_path / "run" / "stages").glob("*/policies"):
         shutil.rmtree(folder)
-    rescored = command(
-        "transfer.agreement", str(tmp_path / "run"), "--episodes", "2", env=registry_env
-    )
+    (tmp_path / "run" / "agreement.json").unlink()
+    rescored = subprocess.run([sys.executable, "-m", "transfer.agreement", ".", "--episodes", "2", "--no-progress"],
+                              capture_output=True, text=True, env=registry_env, cwd=tmp_path / "run")  # fmt: skip
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((tmp_path / "run" / "agreement.json").read_text()) == agreement
     assert (
@@ -146,11 +148,16 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     again = json.loads((tmp_path / "again" / "results.json").read_text())
     assert again["curves"]["ground_truth"] == results["curves"]["ground_truth"]
     assert not (tmp_path / "again" / "stages" / "2_sac_true_reward" / "checkpoints").exists()
-    scored = json.loads((tmp_path / "again" / "agreement.json").read_text())["policies"]
-    assert [p["policy"] for p in scored].count(
-        "SAC on the true reward"
-    ) == 2  # the reused baseline's
-    assert [p["policy"] for p in scored].count("ML-IRL agent") == 2
+    agreement = json.loads((tmp_path / "again" / "agreement.json").read_text())
+    scored = [p["policy"] for p in agreement["policies"]]
+    assert scored.count("SAC on the true reward") == 2 and scored.count("ML-IRL agent") == 2
+    # The reused baseline's policies are also found in baselines/, beside the run folder.
+    shutil.rmtree(tmp_path / "again" / "stages" / "2_sac_true_reward" / "policies")
+    rescored = command(
+        "transfer.agreement", str(tmp_path / "again"), "--episodes", "2", env=registry_env
+    )
+    assert rescored.returncode == 0, rescored.stderr
+    assert json.loads((tmp_path / "again" / "agreement.json").read_text()) == agreement
     different = command("transfer.data", "--budget", "smoke", "--seeds", "0", "2", "--out", str(tmp_path / "other"),
                         env=registry_env)  # fmt: skip
     assert different.returncode == 0 and "reusing" not in different.stderr
@@ -202,6 +209,25 @@ def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
     assert (saved.ml_irl.iterations, saved.schedule.irl_iterations) == (7, 7)
 
 
+def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
+    tmp_path, registry_env
+) -> None:
+    from transfer import reward
+    from transfer.pipeline import resolve
+
+    for seed in (1, 2):
+        Registry().save("ant_reward", RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8), seed=seed),
+                        algorithm="ml_irl", config={}, source_env={"id": "transfer/CustomAnt-v0"})  # fmt: skip
+    args = reward.build_parser().parse_args(
+        ["--reward", "ant_reward", "--out", str(tmp_path / "run")]
+    )
+    config, run_dir = resolve(args, "reward_transfer")
+    assert config.reward == [
+        "ant_reward@2"
+    ]  # a later version 3 will not change what a resume loads
+    assert json.loads((run_dir / "config.json").read_text())["reward"] == ["ant_reward@2"]
+
+
 def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     cases = [
         (
@@ -237,6 +263,16 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
             "observations of shape (3,)",
         )
     )
+    unfinished = tmp_path / "unfinished"
+    (unfinished / "stages" / "2_sac_true_reward").mkdir(parents=True)
+    (unfinished / "config.json").write_text(json.dumps({"dst": "disabled_ant", "seeds": [0], "demos": "none",
+                                                        "reward": ["pendulum_reward"]}))  # fmt: skip
+    cases += [
+        (("transfer.reward", "--seeds", "3", "3", "--out", str(tmp_path / "z")), "each seed once"),
+        (("transfer.agreement", str(tmp_path)), "not a run folder"),
+        (("transfer.agreement", str(tmp_path / "exists")), "not a transfer run folder"),
+        (("transfer.agreement", str(unfinished)), "no policies to score"),
+    ]
     for args, message in cases:
         result = command(*args, env=registry_env)
         assert result.returncode == 2, (args, result.stderr)

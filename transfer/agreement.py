@@ -23,6 +23,7 @@ from itertools import combinations
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -114,11 +115,16 @@ def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
         raise UsageError(f"{run_dir}: no learned rewards (is the run finished?)")
     registry, loaded = Registry(), []
     for ref in refs:
-        copy = run_dir / "rewards" / ref.split("@")[0]
+        name, _, version = ref.partition("@")
+        copy = run_dir / "rewards" / name
         try:
             artifact = load_folder(copy) if copy.is_dir() else registry.load(ref)
         except (RegistryError, storage.CorruptFileError) as error:
             raise UsageError(str(error)) from None
+        if version.isdigit() and artifact.version != int(version):
+            raise UsageError(
+                f"{copy}: holds version {artifact.version} of {name}, the run used {ref}"
+            )
         loaded.append(artifact.net)
     return refs, loaded
 
@@ -132,12 +138,12 @@ def save_policies(
         policy.save(folder / f"seed-{seed}", extra={"seed": seed, **meta})
 
 
-def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
+def stage_policies(stage: Path, seeds: Sequence[int], baselines: Path) -> list[Policy] | None:
     """A finished stage's final policies: its ``policies/`` files, those of the baseline it
-    reused, or (runs from before those files) its last checkpoint's, which are then saved as its
-    ``policies/``; None when none is left."""
+    reused (in ``baselines/``, beside the run folder), or (runs from before those files) its
+    last checkpoint's, which are then saved as its ``policies/``; None when none is left."""
     done = storage.read_json(stage / "done.json")
-    baseline = stage.parents[2] / "baselines" / Path(done.get("reused_from", "none")).name
+    baseline = baselines / Path(done.get("reused_from", "none")).name
     for folder in (stage / "policies", baseline / "policies"):
         if all((folder / f"seed-{s}.json").exists() for s in seeds):
             return [Policy.load(folder / f"seed-{s}") for s in seeds]
@@ -157,26 +163,39 @@ def stage_policies(stage: Path, seeds: Sequence[int]) -> list[Policy] | None:
 def run_agreement(
     run_dir: Path, episodes: int = 5, seed: int = 3_000_000, progress: bool = False
 ) -> dict[str, Any]:
-    """Score a finished run's final destination policies and the expert; see the module doc."""
+    """Score a finished run's final destination policies and the expert; see the module doc.
+    Raises ``UsageError`` for a folder that is not a transfer run or has nothing to score, and
+    ``storage.CorruptFileError`` for a damaged file."""
+    run_dir = Path(run_dir).resolve()
     config = storage.read_json(run_dir / "config.json")
+    if not isinstance(config, dict) or not {"dst", "seeds", "demos"} <= set(config):
+        raise UsageError(
+            f"{run_dir}: not a transfer run folder (config.json lacks dst, seeds or demos)"
+        )
     dst, seeds = envs.resolve_env_id(config["dst"]), config["seeds"]
     refs, nets = run_rewards(run_dir)
     candidates: list[tuple[str, int | None, PolicyFn]] = []
     notes = []
     for stage in sorted((run_dir / "stages").glob("*")):
         label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
-        if label is None or not (stage / "done.json").exists():
+        if label is None:
             continue
-        policies = stage_policies(stage, seeds)
+        if not (stage / "done.json").exists():
+            notes.append(f"{stage.name}: not finished, not scored")
+            continue
+        policies = stage_policies(stage, seeds, run_dir.parent / "baselines")
         if policies is None:
             notes.append(f"{stage.name}: no policies left to score")
             continue
         candidates += [(label, s, p) for s, p in zip(seeds, policies, strict=True)]
-    expert = expert_policy(Path(config["demos"]))
-    if expert is not None:
-        candidates.append(
-            (f"expert (trained in {envs.resolve_env_id(config['src'])})", None, expert)
-        )
+    if not config.get("reward"):  # the run learned from demonstrations: score their expert too
+        expert, note = expert_policy(Path(config["demos"]), envs.make(dst))
+        if expert is not None:
+            candidates.append(expert)
+        elif note:
+            notes.append(note)
+    if not candidates:
+        raise UsageError(f"{run_dir}: no policies to score (is the run finished?)")
     rows = []
     for label, member_seed, policy in tqdm(
         candidates, desc="scoring policies", unit="policy", disable=not progress
@@ -206,17 +225,31 @@ def run_agreement(
     return result
 
 
-def expert_policy(demos: Path) -> Policy | None:
+def expert_policy(demos: Path, env: gym.Env) -> tuple[tuple[str, None, Policy] | None, str | None]:
     """The policy that produced a demonstrations file, when it lies beside it (the shipped
-    expert); a shipped file named by a run made in another checkout is found in this one."""
+    expert) and fits ``env``'s spaces, labelled with the environment it was trained in; else
+    None and, when there is something to say, why. A shipped file named by a run made in
+    another checkout is found in this one."""
     parts = demos.parts
     if not demos.exists() and "assets" in parts:
         inside = parts[
             len(parts) - parts[::-1].index("assets") :
         ]  # the path below the last "assets"
         demos = assets.path(str(Path(*inside)))
-    policy = demos.parent / "policy"
-    return Policy.load(policy) if policy.with_suffix(".json").exists() else None
+    policy_file = demos.parent / "policy"
+    if not demos.exists() or not policy_file.with_suffix(".json").exists():
+        return None, f"expert: no policy beside {demos}, not scored"
+    policy = Policy.load(policy_file)
+    _, meta = storage.load_tensors(demos)
+    fits = policy.sizes[0] == int(np.prod(env.observation_space.shape)) and policy.act_dim == int(
+        np.prod(env.action_space.shape)
+    )
+    if not fits:
+        return (
+            None,
+            f"expert of {meta.get('env_id')}: its spaces do not fit {env.spec.id}, not scored",
+        )
+    return (f"expert (trained in {meta.get('env_id')})", None, policy), None
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -252,18 +285,26 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=3_000_000, help="episode k is reset with SEED + k"
     )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch threads (default: the run's)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
 def main(args) -> int:
-    torch.set_num_threads(args.threads)
     if not (args.run_dir / "config.json").exists():
         raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
     if args.episodes < 1:
         raise UsageError("--episodes must be at least 1")
-    result = run_agreement(args.run_dir, args.episodes, args.seed, progress=not args.no_progress)
+    try:
+        threads = args.threads or storage.read_json(args.run_dir / "config.json").get("threads", 1)
+        torch.set_num_threads(threads)
+        result = run_agreement(
+            args.run_dir, args.episodes, args.seed, progress=not args.no_progress
+        )
+    except storage.CorruptFileError as error:
+        raise UsageError(str(error)) from None
     print(markdown(result))
     return 0
 

@@ -245,8 +245,12 @@ class MLIRL:
             "episodes": self.demos.episodes,
             **self.demos.meta,
         }
+        # The commit training started from, or the first known one (None: not known).
         commits = self.project_commits
-        provenance = {"project_commit": commits[0], "project_commits": commits}
+        provenance = {
+            "project_commit": next((c for c in commits if c), None),
+            "project_commits": commits,
+        }
         return registry.save(name, self.reward_net(member), algorithm="ml_irl", config=config, source_env=source_env,
                              iteration=self.iteration, metrics=metrics, provenance=provenance)  # fmt: skip
 

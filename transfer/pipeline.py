@@ -1,8 +1,9 @@
 """What the two transfer experiments share: budgets, run folders, resumable stages, evaluation, reports.
 
 A run folder holds ``config.json`` (the resolved configuration), ``metrics.jsonl``,
-``stages/*`` (checkpoints and one ``done.json`` per finished stage), ``rewards.json`` (registry
-references of the learned rewards), ``results.json``, ``report.md`` and ``curves.png``. Every
+``stages/*`` (checkpoints, the final policies in ``policies/`` and one ``done.json`` per finished
+stage), ``rewards.json`` (registry references of the learned rewards), ``results.json``,
+``report.md``, ``agreement.json`` (``transfer.agreement``) and ``curves.png``. Every
 stage checkpoints as it goes and is skipped once done, so ``--resume RUN_DIR`` continues a run
 killed at any moment without redoing finished work.
 """
@@ -17,6 +18,7 @@ import platform
 import shlex
 import shutil
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -208,7 +210,9 @@ def add_common_arguments(parser: ArgumentParser) -> None:
 def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     """The run's configuration and folder, from the command line or from ``--resume``."""
     if args.resume is not None:
-        run_dir = args.resume
+        run_dir = (
+            args.resume.resolve()
+        )  # baselines/ lies beside the run folder, wherever it was named from
         if not (run_dir / "config.json").exists():
             raise UsageError(f"--resume {run_dir}: not a run folder (no config.json)")
         config = config_from_json(storage.read_json(run_dir / "config.json"))
@@ -219,7 +223,9 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         raise UsageError("data transfer needs different --src and --dst")
     run_dir = (
         args.out or Path("runs") / f"{kind.replace('_', '-')}-{args.src}-{args.dst}-{args.budget}"
-    )
+    ).resolve()
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
     if run_dir.exists() and any(run_dir.iterdir()):
         raise UsageError(
             f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
@@ -231,7 +237,7 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     schedule = dataclasses.replace(BUDGETS[args.budget])
     config = PipelineConfig(kind=kind, src=args.src, dst=args.dst, seeds=list(args.seeds), budget=args.budget,
                             schedule=schedule, demos=str(args.demos), demo_episodes=args.demo_episodes,
-                            reward=getattr(args, "reward", None),
+                            reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
                             threads=args.threads)  # fmt: skip
     if args.budget == "smoke":
         config.ml_irl.agent_episodes = 1
@@ -249,6 +255,15 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir
+
+
+def reward_versions(refs: list[str]) -> list[str]:
+    """Registry references pinned to the versions they name now (``NAME`` -> ``NAME@3``), so that
+    a resume or a later rescoring uses the rewards the run started with."""
+    try:
+        return [Registry().load(ref).ref for ref in refs]
+    except RegistryError as error:
+        raise UsageError(str(error)) from None
 
 
 def load_demos(path: str, episodes: int | None = None) -> Demonstrations:
@@ -400,7 +415,8 @@ def train_and_evaluate(
 def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
     SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
-    same parent folder (``baselines/KEY/``) instead of computing it again."""
+    same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
+    again."""
     cfg, schedule = run.config, run.config.schedule
     key = {"env": envs.resolve_env_id(env), "seeds": cfg.seeds, "sac": asdict(cfg.sac), "threads": cfg.threads,
            "steps": schedule.transfer_steps, "eval_every": schedule.eval_every,
@@ -415,10 +431,16 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
             )
         return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
     result = train_and_evaluate(run, stage, env, rewards=None)
+    policies = run.stage_dir(stage) / "policies"
+    if not cache.exists() and policies.is_dir() and not (cache.parent / "policies").exists():
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=cache.parent, prefix=".policies-"))
+        shutil.copytree(policies, staging, dirs_exist_ok=True)
+        try:  # one rename: a run reusing the baseline never reads half-copied files
+            os.rename(staging, cache.parent / "policies")
+        except OSError:  # another run got there first, with the same (deterministic) policies
+            shutil.rmtree(staging, ignore_errors=True)
     if not cache.exists():
-        shutil.copytree(
-            run.stage_dir(stage) / "policies", cache.parent / "policies", dirs_exist_ok=True
-        )
         storage.atomic_write_json(
             cache, {"curve": result["curve"], "final": result["final"], "key": key}
         )
