@@ -282,11 +282,12 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 
 
 def test_help_explains_the_commands() -> None:
-    for module in ("transfer.reward", "transfer.data", "transfer.expert"):
+    for module, option in (("transfer.reward", "--seeds"), ("transfer.data", "--seeds"),
+                           ("transfer.expert", "--steps"), ("transfer.agreement", "--episodes")):  # fmt: skip
         result = subprocess.run(
             [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
         )
-        assert (result.returncode == 0 and "--seeds" in result.stdout) or "--steps" in result.stdout
+        assert result.returncode == 0 and option in result.stdout, (module, result.stdout)
 
 
 def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(

@@ -277,7 +277,8 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def build_parser() -> ArgumentParser:
-    parser = ArgumentParser(prog="python -m transfer.agreement", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="python -m transfer.agreement", description=__doc__.split("\n")[0],
+                            epilog="Writes RUN_DIR/agreement.json and agreement.md; see README (reward agreement).")  # fmt: skip
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
     )
@@ -285,9 +286,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=3_000_000, help="episode k is reset with SEED + k"
     )
-    parser.add_argument(
-        "--threads", type=int, default=None, help="torch threads (default: the run's)"
-    )
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (None: the run's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
