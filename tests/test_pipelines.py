@@ -192,6 +192,8 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     check_run_folder(
         run_dir, "reward_transfer", ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"]
     )
+    results = json.loads((run_dir / "results.json").read_text())
+    assert "--out" in results["command"] and "--resume" in results["resumed_with"][0]
     for name in Registry().names():  # one version per seed: the finished stage was not redone
         assert Registry().versions(name) == [1]
 

@@ -1,6 +1,7 @@
 """What the two transfer experiments share: budgets, run folders, resumable stages, evaluation, reports.
 
-A run folder holds ``config.json`` (the resolved configuration), ``metrics.jsonl``,
+A run folder holds ``config.json`` (the resolved configuration), ``commands.json`` (the command
+that started it, then each that resumed it), ``metrics.jsonl``,
 ``stages/*`` (checkpoints, the final policies in ``policies/`` and one ``done.json`` per finished
 stage), ``rewards.json`` (registry references of the learned rewards), ``results.json``,
 ``report.md``, ``agreement.json`` (``transfer.agreement``) and ``curves.png``. Every
@@ -285,7 +286,11 @@ class Run:
 
     def __init__(self, config: PipelineConfig, run_dir: Path, progress: bool, prog: str) -> None:
         self.config, self.dir, self.progress = config, run_dir, progress
-        self.command = shlex.join([*prog.split(), *sys.argv[1:]])
+        # Every command that worked on the run, the one that started it first.
+        commands = run_dir / "commands.json"
+        self.commands = [*(storage.read_json(commands) if commands.exists() else []),
+                         shlex.join([*prog.split(), *sys.argv[1:]])]  # fmt: skip
+        storage.atomic_write_json(commands, self.commands)
         self.log = write_jsonl(run_dir / "metrics.jsonl")
         self.started = time.time()
         wall = run_dir / "wall_time.json"
@@ -595,7 +600,8 @@ def write_report(
         "curves": {"ml_irl": method_result["curve"], "ground_truth": baseline["curve"]},
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
-        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "command": run.command,
+        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "command": run.commands[0],
+        "resumed_with": run.commands[1:],
         **extra,
     }  # fmt: skip
     storage.atomic_write_json(run.dir / "results.json", results)
@@ -613,7 +619,12 @@ def write_report(
         lines.append(f"| {title.lower()} | {mode} | {row['ml_irl']['mean']:.1f} +- {row['ml_irl']['std']:.1f} | "
                      f"{row['ground_truth']['mean']:.1f} +- {row['ground_truth']['std']:.1f} | {row['ratio']:.2f} | "
                      f"{results['paper']['ratio']:.2f} ({PAPER_TABLE_2[cfg.kind]} / {PAPER_TABLE_2['ground_truth']}) |")  # fmt: skip
-    lines += ["", f"Method: {method}.", f"Command: `{results['command']}`", f"Machine: {results['machine']}; wall time "
+    resumed = (
+        f" (resumed {len(run.commands) - 1} time(s), last with `{run.commands[-1]}`)"
+        if run.commands[1:]
+        else ""
+    )
+    lines += ["", f"Method: {method}.", f"Command: `{results['command']}`{resumed}", f"Machine: {results['machine']}; wall time "
               f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
     agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
     lines += ["", agreement_markdown(agreement)]
