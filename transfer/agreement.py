@@ -196,28 +196,25 @@ def run_agreement(
             notes.append(note)
     if not candidates:
         raise UsageError(f"{run_dir}: no policies to score (is the run finished?)")
-    rows = []
-    for label, member_seed, policy in tqdm(
-        candidates, desc="scoring policies", unit="policy", disable=not progress
-    ):
-        scores = score(policy, nets, dst, episodes, seed)
-        rows.append({"policy": label, "seed": member_seed, "true_return": scores.true_return,
-                     "learned_returns": scores.learned_returns,
-                     "step_correlation": [step_correlation(scores.true_rewards, r) for r in scores.learned_rewards],
-                     "_scores": scores})  # fmt: skip
-    true = [r["true_return"] for r in rows]
+    scored = [
+        score(policy, nets, dst, episodes, seed)
+        for _, _, policy in tqdm(
+            candidates, desc="scoring policies", unit="policy", disable=not progress
+        )
+    ]
+    true_rewards = np.concatenate([s.true_rewards for s in scored])  # every scored state
+    learned_rewards = np.concatenate([s.learned_rewards for s in scored], axis=1)
     result = {
         "env_id": dst,
         "episodes": episodes,
         "seed": seed,
         "rewards": refs,
-        "policies": [{k: v for k, v in r.items() if k != "_scores"} for r in rows],
-        "kendall_tau": [kendall_tau(true, [r["learned_returns"][k] for r in rows]) for k in range(len(nets))],
-        "step_correlation": [
-            step_correlation(np.concatenate([r["_scores"].true_rewards for r in rows]),
-                             np.concatenate([r["_scores"].learned_rewards[k] for r in rows]))
-            for k in range(len(nets))
-        ],
+        "policies": [{"policy": label, "seed": member_seed, "true_return": s.true_return, "learned_returns": s.learned_returns,
+                      "step_correlation": [step_correlation(s.true_rewards, r) for r in s.learned_rewards]}
+                     for (label, member_seed, _), s in zip(candidates, scored, strict=True)],
+        "kendall_tau": [kendall_tau([s.true_return for s in scored], [s.learned_returns[k] for s in scored])
+                        for k in range(len(nets))],
+        "step_correlation": [step_correlation(true_rewards, r) for r in learned_rewards],
         "notes": notes,
     }  # fmt: skip
     storage.atomic_write_json(run_dir / "agreement.json", result)
@@ -240,7 +237,7 @@ def expert_policy(demos: Path, env: gym.Env) -> tuple[tuple[str, None, Policy] |
     if not demos.exists() or not policy_file.with_suffix(".json").exists():
         return None, f"expert: no policy beside {demos}, not scored"
     policy = Policy.load(policy_file)
-    _, meta = storage.load_tensors(demos)
+    meta = storage.read_json(policy_file.with_suffix(".json"))  # transfer.expert records its env_id
     fits = policy.sizes[0] == int(np.prod(env.observation_space.shape)) and policy.act_dim == int(
         np.prod(env.action_space.shape)
     )
