@@ -30,6 +30,7 @@ from tqdm import tqdm
 from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry, project_commit
+from transfer.agreement import step_correlation
 from transfer.common.buffers import Batch
 from transfer.rollouts import Demonstrations, evaluate
 from transfer.sac import SAC, SACConfig
@@ -191,8 +192,9 @@ class MLIRL:
         self.iteration += 1
         with torch.no_grad():
             learned, true = r_agent.detach().flatten(1), agent_true.flatten(1)
-            correlation = [float(np.corrcoef(learned[i], true[i])[0, 1]) if learned[i].std() > 0 else float("nan")
-                           for i in range(self.n)]  # fmt: skip
+            correlation = [
+                step_correlation(true[i].numpy(), learned[i].numpy()) for i in range(self.n)
+            ]
         self.env_steps_per_s = cfg.sac_steps / sac_time
         return {
             "iteration": self.iteration,
