@@ -151,8 +151,7 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     agreement = json.loads((tmp_path / "again" / "agreement.json").read_text())
     scored = [p["policy"] for p in agreement["policies"]]
     assert scored.count("SAC on the true reward") == 2 and scored.count("ML-IRL agent") == 2
-    # The reused baseline's policies are also found in baselines/, beside the run folder.
-    shutil.rmtree(tmp_path / "again" / "stages" / "2_sac_true_reward" / "policies")
+    # The reused baseline's policies are found in baselines/, beside the run folder.
     rescored = command(
         "transfer.agreement", str(tmp_path / "again"), "--episodes", "2", env=registry_env
     )

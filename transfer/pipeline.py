@@ -107,9 +107,8 @@ class PipelineConfig:
     budget: str
     schedule: Budget
     demos: str
-    demo_episodes: int | None = (
-        1  # the expert dataset: the first K episodes of ``demos`` (None: all)
-    )
+    # The expert dataset: the first K episodes of ``demos`` (None: all).
+    demo_episodes: int | None = 1
     reward: list[str] | None = None  # existing registry reward instead of stage 1 (reward transfer)
     ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
@@ -211,9 +210,8 @@ def add_common_arguments(parser: ArgumentParser) -> None:
 def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     """The run's configuration and folder, from the command line or from ``--resume``."""
     if args.resume is not None:
-        run_dir = (
-            args.resume.resolve()
-        )  # baselines/ lies beside the run folder, wherever it was named from
+        # Resolved: baselines/ lies beside the run folder, wherever it was named from.
+        run_dir = args.resume.resolve()
         if not (run_dir / "config.json").exists():
             raise UsageError(f"--resume {run_dir}: not a run folder (no config.json)")
         config = config_from_json(storage.read_json(run_dir / "config.json"))
@@ -430,10 +428,6 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     cache = run.dir.parent / "baselines" / digest / "done.json"
     if run.done(stage) is None and cache.exists():
         run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
-        if (cache.parent / "policies").is_dir():
-            shutil.copytree(
-                cache.parent / "policies", run.stage_dir(stage) / "policies", dirs_exist_ok=True
-            )
         return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
     result = train_and_evaluate(run, stage, env, rewards=None)
     policies = run.stage_dir(stage) / "policies"
