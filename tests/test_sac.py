@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from rewards import storage
+from transfer.common import native
 from transfer.common.networks import forward
 from transfer.common.optim import FlatAdam
 from transfer.policy import Policy, squash
@@ -64,9 +65,9 @@ def autograd_gradient(agent: SAC, batch, rewards, next_noise, noise) -> torch.Te
 def test_hand_written_gradients_match_autograd(members: int) -> None:
     agent = SAC("Pendulum-v1", list(range(members)), small_config(learning_starts=0))
     agent.learn(300)  # trained a little, so that no gradient is trivially zero
-    batch = agent.buffer.sample(64, agent.rngs)
+    batch = agent.buffer.sample(64, agent.torch_gens)
     rewards = torch.randn(members, 64)
-    next_noise, noise = agent._noise(64), agent._noise(64)
+    next_noise, noise = agent._noise(64)
     agent.compute_gradients(batch, rewards, next_noise, noise)
     expected = autograd_gradient(agent, batch, rewards, next_noise, noise)
     assert expected.abs().max() > 0
@@ -110,11 +111,12 @@ def test_population_members_are_reproducible_from_their_own_seed() -> None:
     assert not torch.allclose(pair.actor.flat[0], pair.actor.flat[1])
 
 
-def test_population_member_matches_the_same_seed_trained_alone() -> None:
+@pytest.mark.parametrize("compile", [False, True])
+def test_population_member_matches_the_same_seed_trained_alone(compile: bool) -> None:
     """Alone, the products have other shapes and round differently; over a few updates the
     learners agree to rounding (training later amplifies such differences chaotically)."""
-    pair = SAC("Pendulum-v1", [0, 1], small_config()).learn(250)
-    alone = SAC("Pendulum-v1", [1], small_config()).learn(250)
+    pair = SAC("Pendulum-v1", [0, 1], small_config(compile=compile)).learn(250)
+    alone = SAC("Pendulum-v1", [1], small_config(compile=compile)).learn(250)
     assert pair.updates == alone.updates == 50
     torch.testing.assert_close(pair.actor.flat[1], alone.actor.flat[0], rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(pair.critic.flat[[1, 3]], alone.critic.flat, rtol=1e-5, atol=1e-6)
@@ -123,8 +125,9 @@ def test_population_member_matches_the_same_seed_trained_alone() -> None:
     )
 
 
-def test_save_load_continue_equals_never_stopping(tmp_path) -> None:
-    agent = SAC("Pendulum-v1", [3, 4], small_config()).learn(400)  # 2 whole 200-step episodes
+@pytest.mark.parametrize("compile", [False, True])
+def test_save_load_continue_equals_never_stopping(tmp_path, compile: bool) -> None:
+    agent = SAC("Pendulum-v1", [3, 4], small_config(compile=compile)).learn(400)  # 2 episodes
     agent.save(tmp_path / "ckpt")
     agent.learn(300)
     resumed = SAC.load(tmp_path / "ckpt").learn(300)
@@ -157,7 +160,7 @@ def test_reward_fn_relabels_every_minibatch() -> None:
     assert calls == [(2, 64, 3)] * agent.updates and agent.updates == 60
     # A constant reward c gives soft Q-values near c / (1 - gamma) minus entropy terms:
     # with rewards of 60 the critics' values are far above the environment's (negative) returns.
-    batch = agent.buffer.sample(64, agent.rngs)
+    batch = agent.buffer.sample(64, agent.torch_gens)
     x = torch.cat((batch.observations, batch.actions), -1)
     assert forward(agent.critic.views, torch.cat((x, x))).mean() > 0
 
@@ -172,13 +175,50 @@ def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:
     assert policy(obs).shape == (5, 1)
 
 
-def test_compiled_gradients_equal_the_eager_ones() -> None:
-    agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True))
-    agent.learn(100)  # compiles on the first update
-    assert agent._gradients == agent._compiled_gradients, "torch.compile fell back to eager"
-    batch = agent.buffer.sample(64, agent.rngs)
-    rewards, next_noise, noise = torch.randn(2, 64), agent._noise(64), agent._noise(64)
-    agent._gradients(batch, rewards, next_noise, noise)
+@pytest.mark.parametrize(("members", "given_rewards"), [(1, False), (2, True)])
+def test_native_update_equals_the_torch_one(members: int, given_rewards: bool) -> None:
+    """One update from the same state by the C++ kernel and by torch ops: gradients, Adam
+    moments, parameters, targets and losses agree to rounding."""
+    agent = SAC("Pendulum-v1", list(range(members)), small_config(learning_starts=0, compile=True))
+    agent.learn(100)
+    assert agent._step == agent._native_step, "the C++ kernel fell back to eager"
+    opt = agent.optimizer
+    state = (agent.params, agent.critic_target.flat, opt.exp_avg, opt.exp_avg_sq, opt.step_count)
+    start = [t.clone() for t in state]
+    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent._noise(64)
+    rewards = torch.randn(members, 64) if given_rewards else None
+    results = []
+    for step in (agent._native_step, agent._torch_step):
+        for tensor, value in zip(state, start, strict=True):
+            tensor.copy_(value)
+        metrics = step(index, None, rewards, noise)
+        results.append(([t.clone() for t in (*state, agent.grad)], metrics))
+    (native, native_metrics), (eager, eager_metrics) = results
+    assert opt.steps == int(start[-1]) + 1 and not torch.equal(native[0], start[0])
+    for a, b in zip(native, eager, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    for key, value in eager_metrics.items():
+        torch.testing.assert_close(native_metrics[key], value, rtol=1e-4, atol=1e-5)
+
+
+def test_without_a_compiler_sac_falls_back_to_eager(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("CXX", "no-such-compiler")
+    monkeypatch.setenv("TRANSFER_CACHE", str(tmp_path))
+    native.load.cache_clear()
+    agent = SAC("Pendulum-v1", [0], small_config(learning_starts=0, compile=True))
+    with pytest.warns(UserWarning, match="no C\\+\\+ compiler"):
+        agent.learn(10)
+    assert agent._step == agent._torch_step and agent.updates == 10
+    native.load.cache_clear()
+
+
+def test_torch_compiled_gradients_equal_the_eager_ones(recwarn) -> None:
+    """The torch.compile path (what a GPU runs), compiled here on the CPU."""
+    agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0)).learn(100)
+    batch = agent.buffer.sample(64, agent.torch_gens)
+    rewards, (next_noise, noise) = torch.randn(2, 64), agent._noise(64)
+    agent._compiled_gradients(batch, rewards, next_noise, noise)
+    assert not [w for w in recwarn if "torch.compile failed" in str(w.message)]
     compiled = agent.grad.clone()
     agent.compute_gradients(batch, rewards, next_noise, noise)
     torch.testing.assert_close(compiled, agent.grad, rtol=1e-4, atol=1e-6)

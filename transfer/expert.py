@@ -61,7 +61,9 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
-        "--eager", action="store_true", help="no torch.compile (saves 5-30 s on short runs)"
+        "--eager",
+        action="store_true",
+        help="torch ops instead of the compiled update (SACConfig.compile)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     numeric = {"int": int, "float": float}

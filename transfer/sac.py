@@ -14,12 +14,19 @@ One update, for every learner at once (``SAC.update``):
 
 The three gradients are computed together by hand (``compute_gradients``; the actor sees the
 critic before this step's critic update, and L_pi does not move the critics), then one Adam step
-moves every parameter of every learner, which all live in one flat buffer. The reward ``r`` of each sampled minibatch comes from ``reward_fn`` when one is
-given (e.g. a learned reward that ML-IRL changes between calls), else from the environment.
+moves every parameter of every learner, which all live in one flat buffer. The reward ``r`` of
+each sampled minibatch comes from ``reward_fn`` when one is given (e.g. a learned reward that
+ML-IRL changes between calls), else from the environment.
+
+With ``SACConfig.compile`` on a CPU the whole update (minibatch gather, gradients, Adam, target
+step) is one call into ``sac_native.cpp``, the same computation in C++ around MKL's products:
+at these sizes torch's per-op overhead costs more than the arithmetic. ``compute_gradients``
+stays the reference (tests hold the two together) and the path for other devices.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 import warnings
@@ -36,6 +43,7 @@ from tqdm import tqdm
 
 import envs
 from rewards import storage
+from transfer.common import native
 from transfer.common.buffers import Batch, ReplayBuffer
 from transfer.common.networks import FlatMLP, MLPSpec, forward, matmul
 from transfer.common.optim import FlatAdam
@@ -94,9 +102,9 @@ class SACConfig:
     """treat denormal floats as zero on the CPU, for the whole process: second moments of
     units that stopped learning decay into denormals, and each Adam step then gets 3x slower"""
     compile: bool = True
-    """compile the gradient computation with torch.compile: 1.6x faster updates at one thread and
-    1.8x at two on a CPU (``bench/sac.py``), after 5-30 s of compilation on the first update
-    (falls back to eager if it fails); turn it off for short runs such as tests"""
+    """compile the gradient computation: on a CPU the C++ kernel ``transfer/sac_native.cpp``
+    (built with g++ on first use, 2 s, then cached), on a GPU torch.compile (5-30 s on the first
+    update); falls back to eager torch ops if that fails. Turn it off for short runs such as tests"""
 
 
 @dataclass
@@ -157,7 +165,10 @@ class SAC:
         self.log_alpha.fill_(math.log(config.alpha))
         rates = (config.actor_lr, config.critic_lr, config.alpha_lr if config.learn_alpha else 0.0)
         self.optimizer = FlatAdam(self.params, list(zip(sizes, rates, strict=True)))
-        self._gradients = self._compiled_gradients if config.compile else self.compute_gradients
+        # How update() steps: the C++ kernel on a CPU, else torch ops.
+        native = config.compile and self.device.type == "cpu"
+        self._step = self._native_step if native else self._torch_step
+        self._compute = self._compiled_gradients if config.compile else self.compute_gradients
 
         self.buffer = ReplayBuffer(n, config.buffer_size, self.obs_dim, self.act_dim)
         self.steps = 0  # env steps taken by each learner
@@ -172,10 +183,12 @@ class SAC:
 
     # ----------------------------------------------------------------------------- acting
     def _noise(self, batch: int) -> torch.Tensor:
-        noise = torch.stack(
-            [torch.randn(batch, self.act_dim, generator=g) for g in self.torch_gens]
-        )
-        return noise.to(self.device, non_blocking=True)
+        """Standard normal noise on the CPU, (2, N, batch, act): [0] draws a' ~ pi(.|s'), [1]
+        draws a~ ~ pi(.|s); member i's from its own generator."""
+        if self.n == 1:
+            return torch.randn(2, 1, batch, self.act_dim, generator=self.torch_gens[0])
+        draws = [torch.randn(2, batch, self.act_dim, generator=g) for g in self.torch_gens]
+        return torch.stack(draws, dim=1)
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -199,19 +212,64 @@ class SAC:
     def update(self, reward_fn: RewardFn | None = None) -> dict[str, torch.Tensor]:
         """One gradient step of every learner; returns per-learner losses."""
         cfg = self.config
-        batch = self.buffer.sample(cfg.batch_size, self.rngs, self.device)
-        if reward_fn is None:
-            rewards = batch.rewards
-        else:
+        index = self.buffer.sample_index(cfg.batch_size, self.torch_gens)
+        batch = rewards = None
+        if reward_fn is not None:
+            batch = self.buffer.batch(index, self.device)
             with torch.no_grad():
                 rewards = reward_fn(batch).detach().to(self.device, torch.float32).view(self.n, -1)
-        metrics = self._gradients(
-            batch, rewards, self._noise(cfg.batch_size), self._noise(cfg.batch_size)
-        )
-        self.optimizer.step(self.grad)
-        self.critic_target.flat.lerp_(self.critic.flat, cfg.tau)
+        metrics = self._step(index, batch, rewards, self._noise(cfg.batch_size))
         self.updates += 1
         return metrics
+
+    def _torch_step(self, index: torch.Tensor, batch: Batch | None, rewards: torch.Tensor | None,
+                    noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+        """One update on the minibatch at ``index`` (``batch``, if already gathered) with the
+        ``noise`` of ``_noise``, by torch ops; ``rewards`` None means the stored ones."""
+        batch = batch or self.buffer.batch(index, self.device)
+        rewards = batch.rewards if rewards is None else rewards
+        next_noise, noise = noise.to(self.device, non_blocking=True)
+        metrics = self._compute(batch, rewards, next_noise, noise)
+        self.optimizer.step(self.grad)
+        self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
+        return metrics
+
+    def _native_step(self, index: torch.Tensor, batch: Batch | None, rewards: torch.Tensor | None,
+                     noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+        """``_torch_step`` by the C++ kernel, which gathers the minibatch itself; built on first
+        use, and replaced by the eager torch version if it cannot be (e.g. no compiler)."""
+        if not hasattr(self, "_native_call"):
+            try:
+                kernel = native.load(Path(__file__).with_name("sac_native.cpp")).sac_update
+                kernel.argtypes, kernel.restype = [ctypes.c_void_p] * 3, None
+            except RuntimeError as error:
+                warnings.warn(f"{error}; SAC continues without the C++ kernel", stacklevel=2)
+                self._step, self._compute = self._torch_step, self.compute_gradients
+                return self._step(index, batch, rewards, noise)
+            cfg, buf = self.config, self.buffer
+            dims = np.array([self.n, cfg.batch_size, self.obs_dim, self.act_dim, buf.capacity, 0,
+                             len(cfg.hidden), *cfg.hidden], np.int64)  # fmt: skip
+            opt = self.optimizer  # its segments: [actors | critics | log_alpha], as the kernel's
+            reals = np.array([cfg.gamma, self.target_entropy, LOG_STD_MIN, LOG_STD_MAX,
+                              *(lr for _, lr in opt.segments), *opt.betas, opt.eps, cfg.tau])  # fmt: skip
+            arrays = (ctypes.c_void_p * 15)()
+            for i, table in enumerate((buf.observations, buf.actions, buf.rewards,
+                                       buf.next_observations, buf.terminated), start=1):  # fmt: skip
+                arrays[i] = table.ctypes.data
+            arrays[8], arrays[9] = self.params.data_ptr(), self.critic_target.flat.data_ptr()
+            arrays[10] = self.grad.data_ptr()
+            for i, tensor in enumerate((opt.exp_avg, opt.exp_avg_sq, opt.step_count), start=12):
+                arrays[i] = tensor.data_ptr()
+            self._native_call = (kernel, dims, reals, arrays)
+        kernel, dims, reals, arrays = self._native_call
+        rewards = None if rewards is None else rewards.contiguous()
+        metrics = torch.empty(5, self.n)
+        arrays[0], arrays[6] = index.data_ptr(), None if rewards is None else rewards.data_ptr()
+        arrays[7], arrays[11] = noise.data_ptr(), metrics.data_ptr()
+        dims[5] = torch.get_num_threads()
+        kernel(dims.ctypes.data, reals.ctypes.data, arrays)
+        names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy")
+        return dict(zip(names, metrics, strict=True))
 
     def _compiled_gradients(self, *args: torch.Tensor) -> dict[str, torch.Tensor]:
         """``compute_gradients`` through torch.compile (fused elementwise kernels); compiled on
@@ -225,7 +283,7 @@ class SAC:
                 f"torch.compile failed ({type(error).__name__}); SAC continues without it",
                 stacklevel=2,
             )
-            self._gradients = self.compute_gradients
+            self._compute = self.compute_gradients
             return self.compute_gradients(*args)
 
     @torch.no_grad()

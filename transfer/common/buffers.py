@@ -41,7 +41,7 @@ class ReplayBuffer:
         self._tables = {
             name: torch.from_numpy(getattr(self, name)).flatten(0, 1) for name in FIELDS
         }
-        self._member_offsets = np.arange(members)[:, None] * capacity
+        self._member_offsets = torch.arange(members)[:, None] * capacity
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
             next_obs: np.ndarray, terminated: np.ndarray) -> None:  # fmt: skip
@@ -55,18 +55,31 @@ class ReplayBuffer:
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, batch_size: int, rngs: Sequence[np.random.Generator],
-               device: torch.device | str = "cpu") -> Batch:  # fmt: skip
-        """Uniform minibatch; member i's indices come from ``rngs[i]`` alone."""
-        index = np.stack([rng.integers(0, self.size, size=batch_size) for rng in rngs])
-        rows = torch.from_numpy((index + self._member_offsets).ravel())
+    def sample_index(self, batch_size: int, generators: Sequence[torch.Generator]) -> torch.Tensor:
+        """Uniform minibatch slots, (members, batch_size) int64; member i's come from
+        ``generators[i]`` alone."""
+        if len(generators) == 1:
+            return torch.randint(0, self.size, (1, batch_size), generator=generators[0])
+        return torch.stack(
+            [torch.randint(0, self.size, (batch_size,), generator=g) for g in generators]
+        )
+
+    def batch(self, index: torch.Tensor, device: torch.device | str = "cpu") -> Batch:
+        """The transitions at ``index`` (members, batch_size), as from ``sample_index``."""
+        members, batch_size = index.shape
+        rows = (index + self._member_offsets).flatten()
 
         def take(name: str) -> torch.Tensor:
             table = self._tables[name]  # one row per stored transition of every member
-            picked = table.index_select(0, rows).view(self.members, batch_size, *table.shape[1:])
+            picked = table.index_select(0, rows).view(members, batch_size, *table.shape[1:])
             return picked.to(device, non_blocking=True)
 
         return Batch(*(take(name) for name in FIELDS))
+
+    def sample(self, batch_size: int, generators: Sequence[torch.Generator],
+               device: torch.device | str = "cpu") -> Batch:  # fmt: skip
+        """Uniform minibatch; member i's indices come from ``generators[i]`` alone."""
+        return self.batch(self.sample_index(batch_size, generators), device)
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name)[:, : self.size] for name in FIELDS}

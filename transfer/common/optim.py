@@ -20,7 +20,7 @@ class FlatAdam:
         """``segments``: (size, step size) of consecutive parts of ``params``, in order."""
         if params.dim() != 1 or sum(size for size, _ in segments) != params.numel():
             raise ValueError("the segments must cover the flat parameter tensor exactly")
-        self.params, self.betas, self.eps = params, betas, eps
+        self.params, self.segments, self.betas, self.eps = params, list(segments), betas, eps
         self.exp_avg = torch.zeros_like(params)
         self.exp_avg_sq = torch.zeros_like(params)
         self.step_count = torch.zeros((), dtype=torch.float32, device=params.device)
