@@ -3,8 +3,9 @@
 Identical settings for all (obs 111 / act 8 as Custom-Ant, (64, 64) ReLU, batch 256, CPU,
 replay buffer pre-filled with random transitions, only ``update`` timed):
 
-- this SAC, one learner and populations of 4 and 8 (learner-updates/s), eager and with
-  ``SACConfig(compile=True)``, at 1 and 2 torch threads (the summary takes the best of each);
+- this SAC, one learner and populations of 4 and 8 (learner-updates/s), with torch ops
+  ("eager") and with ``SACConfig(compile=True)`` ("compiled": on a CPU the C++ kernel
+  ``transfer/sac_native.cpp``), at 1 and 2 torch threads (the summary takes the best of each);
 - Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
 - the machine's matrix-product rate (a large float32 matmul; the best of seven samples spread
   over the run, since the load of a shared machine varies) and the arithmetic floor of one
