@@ -10,7 +10,10 @@ replay buffer pre-filled with random transitions, only ``update`` timed):
 - the machine's matrix-product rate (a large float32 matmul; the best of seven samples spread
   over the run, since the load of a shared machine varies) and the arithmetic floor of one
   update it implies (the products the update needs, ``update_flops``, at that rate); the
-  distance to it is given for the fastest configuration and for each thread count.
+  distance to it is given for the fastest configuration and for each thread count. The fastest
+  single learner is taken at two threads only if it is at least 5% faster there than at one:
+  a second core that adds less would not be used, and it halves the floor, so run-to-run noise
+  alone would otherwise decide which floor is reported.
 
 Run: ``python bench/sac.py [--seconds S]``. The last line is one JSON object.
 Stable-Baselines3 is a bench-only dependency (``pip install -e ".[bench]"``).
@@ -151,6 +154,9 @@ def main() -> None:
 
     flops = update_flops()
     single, single_key = best(1)
+    if single_key.endswith("_2t") and single < 1.05 * best_at(1):
+        single_key = max((f"{v}_1_1t" for v in ("eager", "compiled")), key=results.__getitem__)
+        single = results[single_key]
     population_8, population_8_key = best(8)
     sb3 = max(results["sb3_1t"], results["sb3_2t"])
     threads = int(single_key.split("_")[-1][0])

@@ -88,10 +88,11 @@ def test_flat_adam_matches_torch_adam() -> None:
     torch.testing.assert_close(ours.params, reference_param.detach())
 
 
-def test_sac_learns_pendulum() -> None:
+@pytest.mark.parametrize("compile", [False, True])
+def test_sac_learns_pendulum(compile: bool) -> None:
     torch.set_num_threads(1)
     agent = SAC(
-        "Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000, compile=False)
+        "Pendulum-v1", [0], SACConfig(learning_starts=1_000, buffer_size=10_000, compile=compile)
     )
     agent.learn(6_000)
     returns = evaluate(agent.policy(0), "Pendulum-v1", episodes=10, seed=100)
