@@ -1,10 +1,10 @@
-// SAC's gradient computation for a CPU, the same computation as SAC.compute_gradients.
+// One SAC update on a CPU: the gradients of SAC.compute_gradients, then Adam and the target step.
 //
 // At (64, 64) networks and batch 256 an update is about 20 small matrix products; with torch
 // ops around them, framework overhead costs more than the products (bench/sac.py). Here the
 // products go straight to the BLAS that torch ships (MKL's sgemm_, found in libtorch_cpu), and
 // everything between them is a plain loop that the compiler vectorizes. Built and loaded by
-// transfer/common/native.py; SAC checks it against compute_gradients in tests/test_sac.py.
+// transfer/common/native.py; tests/test_sac.py checks one update of it against the torch ops.
 //
 // Layout (as transfer/sac.py): params = [actors (n rows) | critics (2n rows: critic 1 of each
 // learner, then critic 2) | log_alpha (n)], each network row its layers' (weight (in, out)
@@ -138,6 +138,7 @@ struct Problem {
   float *grad, *metrics;
 };
 
+// rows[i] = table[index[i]], for rows of w floats.
 void gather(const float* table, const int64_t* index, int count, int w, float* rows) {
   for (int i = 0; i < count; ++i) std::copy_n(table + size_t(index[i]) * w, w, rows + size_t(i) * w);
 }
@@ -194,7 +195,8 @@ void first_layer_grads(const float* x, int B, int in, int H, const float* g, flo
   }
 }
 
-// ReLU(pre[r] + pre_b[r % b_rows] + bias) for rows of width H, pre rows strided by their lds.
+// x[r] = ReLU(pre[r] + extra[r % extra_rows] + bias) for rows of width H (extra may be null);
+// pre and extra are rows of wider matrices, with row strides ld and extra_ld.
 void relu_sum(const float* pre, int ld, const float* extra, int extra_ld, int extra_rows,
               const float* bias, int rows, int H, float* x) {
   for (int r = 0; r < rows; ++r) {
