@@ -202,12 +202,21 @@ def test_native_update_equals_the_torch_one(members: int, given_rewards: bool) -
         torch.testing.assert_close(native_metrics[key], value, rtol=1e-4, atol=1e-5)
 
 
-def test_without_a_compiler_sac_falls_back_to_eager(tmp_path, monkeypatch) -> None:
-    monkeypatch.setenv("CXX", "no-such-compiler")
+def refuse_to_load(path: str) -> None:
+    raise OSError(f"{path}: undefined symbol: sgemm_")
+
+
+@pytest.mark.parametrize("broken", ["no compiler", "library does not load"])
+def test_without_the_kernel_sac_falls_back_to_eager(tmp_path, monkeypatch, broken: str) -> None:
     monkeypatch.setenv("TRANSFER_CACHE", str(tmp_path))
+    if broken == "no compiler":
+        monkeypatch.setenv("CXX", "no-such-compiler")
+    else:
+        monkeypatch.setattr(native.ctypes, "CDLL", refuse_to_load)
     native.load.cache_clear()
     agent = SAC("Pendulum-v1", [0], small_config(learning_starts=0, compile=True))
-    with pytest.warns(UserWarning, match="no C\\+\\+ compiler"):
+    message = "no C\\+\\+ compiler" if broken == "no compiler" else "undefined symbol"
+    with pytest.warns(UserWarning, match=message):
         agent.learn(10)
     assert agent._step == agent._torch_step and agent.updates == 10
     native.load.cache_clear()

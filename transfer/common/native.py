@@ -67,4 +67,7 @@ def load(source: Path) -> ctypes.CDLL:
                 if done.returncode != 0:
                     raise RuntimeError(f"building {Path(source).name} failed:\n{done.stderr}")
             os.replace(lib, target)  # atomic: concurrent builders leave one complete file
-    return ctypes.CDLL(str(target))
+    try:
+        return ctypes.CDLL(str(target))
+    except OSError as error:  # e.g. a torch build without MKL: sgemm_ is not there
+        raise RuntimeError(f"loading {target.name} failed: {error}") from error
