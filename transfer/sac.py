@@ -240,27 +240,11 @@ class SAC:
         use, and replaced by the eager torch version if it cannot be (e.g. no compiler)."""
         if not hasattr(self, "_native_call"):
             try:
-                kernel = native.load(Path(__file__).with_name("sac_native.cpp")).sac_update
-                kernel.argtypes, kernel.restype = [ctypes.c_void_p] * 3, None
+                self._native_call = self._bind_native_kernel()
             except RuntimeError as error:
                 warnings.warn(f"{error}; SAC continues without the C++ kernel", stacklevel=2)
                 self._step, self._compute = self._torch_step, self.compute_gradients
                 return self._step(index, batch, rewards, noise)
-            cfg, buf = self.config, self.buffer
-            dims = np.array([self.n, cfg.batch_size, self.obs_dim, self.act_dim, buf.capacity, 0,
-                             len(cfg.hidden), *cfg.hidden], np.int64)  # fmt: skip
-            opt = self.optimizer  # its segments: [actors | critics | log_alpha], as the kernel's
-            reals = np.array([cfg.gamma, self.target_entropy, LOG_STD_MIN, LOG_STD_MAX,
-                              *(lr for _, lr in opt.segments), *opt.betas, opt.eps, cfg.tau])  # fmt: skip
-            arrays = (ctypes.c_void_p * 15)()
-            for i, table in enumerate((buf.observations, buf.actions, buf.rewards,
-                                       buf.next_observations, buf.terminated), start=1):  # fmt: skip
-                arrays[i] = table.ctypes.data
-            arrays[8], arrays[9] = self.params.data_ptr(), self.critic_target.flat.data_ptr()
-            arrays[10] = self.grad.data_ptr()
-            for i, tensor in enumerate((opt.exp_avg, opt.exp_avg_sq, opt.step_count), start=12):
-                arrays[i] = tensor.data_ptr()
-            self._native_call = (kernel, dims, reals, arrays)
         kernel, dims, reals, arrays = self._native_call
         rewards = None if rewards is None else rewards.contiguous()
         metrics = torch.empty(5, self.n)
@@ -270,6 +254,27 @@ class SAC:
         kernel(dims.ctypes.data, reals.ctypes.data, arrays)
         names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy")
         return dict(zip(names, metrics, strict=True))
+
+    def _bind_native_kernel(self) -> tuple[Callable, np.ndarray, np.ndarray, ctypes.Array]:
+        """Load the kernel and fill in its arguments that stay put between updates (sizes,
+        settings, and the buffers, parameters and optimizer state it reads and writes)."""
+        kernel = native.load(Path(__file__).with_name("sac_native.cpp")).sac_update
+        kernel.argtypes, kernel.restype = [ctypes.c_void_p] * 3, None
+        cfg, buf, opt = self.config, self.buffer, self.optimizer
+        dims = np.array([self.n, cfg.batch_size, self.obs_dim, self.act_dim, buf.capacity, 0,
+                         len(cfg.hidden), *cfg.hidden], np.int64)  # fmt: skip
+        # The optimizer's segments are [actors | critics | log_alpha], as the kernel's.
+        reals = np.array([cfg.gamma, self.target_entropy, LOG_STD_MIN, LOG_STD_MAX,
+                          *(lr for _, lr in opt.segments), *opt.betas, opt.eps, cfg.tau])  # fmt: skip
+        arrays = (ctypes.c_void_p * 15)()
+        for i, table in enumerate((buf.observations, buf.actions, buf.rewards,
+                                   buf.next_observations, buf.terminated), start=1):  # fmt: skip
+            arrays[i] = table.ctypes.data
+        arrays[8], arrays[9] = self.params.data_ptr(), self.critic_target.flat.data_ptr()
+        arrays[10] = self.grad.data_ptr()
+        for i, tensor in enumerate((opt.exp_avg, opt.exp_avg_sq, opt.step_count), start=12):
+            arrays[i] = tensor.data_ptr()
+        return kernel, dims, reals, arrays
 
     def _compiled_gradients(self, *args: torch.Tensor) -> dict[str, torch.Tensor]:
         """``compute_gradients`` through torch.compile (fused elementwise kernels); compiled on

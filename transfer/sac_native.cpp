@@ -130,6 +130,8 @@ float* hidden_backward(const Layers<const float>& net, Layers<float>& grad,
 struct Problem {
   int n, batch, obs, act, capacity;
   std::vector<int> hidden;
+  std::vector<int> actor_sizes, critic_sizes;  // (obs, hidden..., 2 act) and (obs + act, hidden..., 1)
+  int actor_numel, critic_numel;               // parameters of one actor, of one critic
   float gamma, target_entropy, log_std_min, log_std_max;
   const int64_t* index;                                 // (n, batch) slots of each member's ring
   const float *obs_table, *act_table, *rew_table, *next_obs_table, *term_table;  // (n, capacity, .)
@@ -214,11 +216,8 @@ void relu_sum(const float* pre, int ld, const float* extra, int extra_ld, int ex
 
 void member_gradients(const Problem& p, int m, Scratch& s) {
   const int B = p.batch, od = p.obs, ad = p.act, H = p.hidden[0], H3 = 3 * H;
-  std::vector<int> asz{od}, csz{od + ad};
-  for (int h : p.hidden) asz.push_back(h), csz.push_back(h);
-  asz.push_back(2 * ad);
-  csz.push_back(1);
-  const int an = numel(asz), cn = numel(csz);
+  const std::vector<int>&asz = p.actor_sizes, &csz = p.critic_sizes;
+  const int an = p.actor_numel, cn = p.critic_numel;
   const size_t critic0 = size_t(p.n) * an, alpha0 = critic0 + size_t(2 * p.n) * cn;
   const size_t crow[2] = {critic0 + size_t(m) * cn, critic0 + size_t(p.n + m) * cn};
   Layers<const float> actor(p.params + size_t(m) * an, asz);
@@ -394,6 +393,10 @@ void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
   p.capacity = int(dims[4]);
   const int threads = int(dims[5]);
   p.hidden.assign(dims + 7, dims + 7 + dims[6]);
+  p.actor_sizes = {p.obs}, p.critic_sizes = {p.obs + p.act};
+  for (int h : p.hidden) p.actor_sizes.push_back(h), p.critic_sizes.push_back(h);
+  p.actor_sizes.push_back(2 * p.act), p.critic_sizes.push_back(1);
+  p.actor_numel = numel(p.actor_sizes), p.critic_numel = numel(p.critic_sizes);
   p.gamma = float(reals[0]), p.target_entropy = float(reals[1]);
   p.log_std_min = float(reals[2]), p.log_std_max = float(reals[3]);
   auto in = [&](int i) { return static_cast<const float*>(arrays[i]); };
@@ -425,10 +428,8 @@ void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
   }
 
   // Adam on [actors | critics | log_alpha], each with its step size, then the targets.
-  std::vector<int> asz{p.obs}, csz{p.obs + p.act};
-  for (int h : p.hidden) asz.push_back(h), csz.push_back(h);
-  asz.push_back(2 * p.act), csz.push_back(1);
-  const size_t sizes[3] = {size_t(p.n) * numel(asz), size_t(2 * p.n) * numel(csz), size_t(p.n)};
+  const size_t sizes[3] = {size_t(p.n) * p.actor_numel, size_t(2 * p.n) * p.critic_numel,
+                           size_t(p.n)};
   float* param = static_cast<float*>(arrays[8]);
   float *exp_avg = static_cast<float*>(arrays[12]), *exp_avg_sq = static_cast<float*>(arrays[13]);
   float* step = static_cast<float*>(arrays[14]);
