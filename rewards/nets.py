@@ -1,5 +1,12 @@
 """Reward networks: r(s) or r(s, a), described completely by a ``RewardSpec``.
 
+    r(x) = (clamp(MLP((x_I - mu) / sigma), -c, c) - shift) / scale
+
+with x_I the observation entries the reward reads (and the action, for r(s, a)), mu and sigma an
+optional input normalization, and (shift, scale) an output standardization: a learned reward is
+defined only up to shift and scale, but a learner that reuses it is not scale-invariant, so an
+artifact may carry the affine map that puts it on a known scale.
+
 The spec (inputs, observation indices, normalization, layer sizes, output clamp) travels with
 the weights in every artifact, so loading a reward never requires re-declaring its architecture.
 The same forward function serves one network (``RewardNet``) and a population of them whose
@@ -37,6 +44,10 @@ class RewardSpec:
     obs_mean: tuple[float, ...] | None = None
     """per-entry normalization of the selected observation entries (None: none)"""
     obs_std: tuple[float, ...] | None = None
+    out_shift: float = 0.0
+    """subtracted from the clamped output (see the module docstring)"""
+    out_scale: float = 1.0
+    """the shifted output is divided by it"""
 
     @property
     def obs_features(self) -> int:
@@ -85,7 +96,11 @@ def forward(spec: RewardSpec, weights: list[torch.Tensor], biases: list[torch.Te
         if i < len(weights) - 1:
             x = torch.relu(x)
     x = x.squeeze(-1)
-    return x if spec.clamp is None else x.clamp(-spec.clamp, spec.clamp)
+    if spec.clamp is not None:
+        x = x.clamp(-spec.clamp, spec.clamp)
+    if spec.out_shift != 0.0 or spec.out_scale != 1.0:
+        x = (x - spec.out_shift) / spec.out_scale
+    return x
 
 
 def init_parameters(spec: RewardSpec, generator: torch.Generator, members: int | None = None

@@ -58,8 +58,20 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert np.isfinite(step_correlation(held_out.true_rewards, held_out.learned_rewards[0]))
 
 
-def test_resume_continues_exactly(demos, tmp_path) -> None:
-    learner = MLIRL("Pendulum-v1", demos, [3], config()).learn(2)
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {
+            "agent_samples": "fresh",
+            "export_average": 3,
+            "iterations": 4,
+            "reward_grad_penalty": 1.0,
+        },
+    ],
+)
+def test_resume_continues_exactly(demos, tmp_path, options) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [3], config(**options)).learn(2)
     learner.save(tmp_path / "ckpt")
     learner.learn(1)
     resumed = MLIRL.load(tmp_path / "ckpt", demos).learn(1)
@@ -69,6 +81,74 @@ def test_resume_continues_exactly(demos, tmp_path) -> None:
     ):
         torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
     torch.testing.assert_close(resumed.agent.params, learner.agent.params, rtol=0, atol=0)
+    for ours, theirs in zip(resumed.exported_net().tensors().values(), learner.exported_net().tensors().values(),
+                            strict=True):  # fmt: skip
+        torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
+
+
+def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monkeypatch) -> None:
+    replayed = MLIRL("Pendulum-v1", demos, [0], config()).learn(1)
+    fresh = MLIRL("Pendulum-v1", demos, [0], config(agent_samples="fresh", agent_episodes=3))
+    monkeypatch.setattr(fresh, "_agent_trajectories", lambda: pytest.fail("read the replay buffer"))
+    history = []
+    fresh.learn(1, log=history.append)
+    # The first SAC phase is the same on the same seed; only the gradient's samples differ.
+    torch.testing.assert_close(fresh.agent.params[:10], replayed.agent.params[:10], rtol=0, atol=0)
+    assert fresh.agent.steps == replayed.agent.steps == 400  # no rollout went into the buffer
+    assert not torch.equal(fresh.weights[0], replayed.weights[0])
+    assert np.isfinite(history[-1]["agent_true_return"]).all()
+
+
+def test_gradient_penalty_flattens_the_reward(demos) -> None:
+    def input_gradient(learner: MLIRL) -> float:
+        obs = torch.from_numpy(demos.observations).reshape(1, -1, 3)
+        return float(learner._gradient_penalty(obs, None).mean().detach())
+
+    plain = MLIRL("Pendulum-v1", demos, [0], config()).learn(4)
+    penalized = MLIRL("Pendulum-v1", demos, [0], config(reward_grad_penalty=100.0)).learn(4)
+    history = []
+    penalized.learn(1, log=history.append)
+    assert input_gradient(penalized) < 0.5 * input_gradient(plain)
+    assert history[0]["reward_grad_penalty"][0] > 0
+
+
+def test_input_normalization_uses_the_expert_states(demos, tmp_path) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0], config(reward_input_norm=True)).learn(1)
+    states = demos.observations.reshape(-1, 3)
+    np.testing.assert_allclose(learner.spec.obs_mean, states.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(learner.spec.obs_std, states.std(0), rtol=1e-4)
+    loaded = Registry(tmp_path).load(learner.export(Registry(tmp_path), "normed").ref)
+    obs = torch.randn(10, 3)
+    torch.testing.assert_close(loaded.net(obs), learner.reward(obs[None])[0].detach())
+
+
+def test_exported_reward_is_the_average_of_the_last_k_iterations(demos) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config(iterations=5, export_average=2))
+    snapshots = []
+    learner.learn(
+        5, on_iteration=lambda lr, _: snapshots.append([w.detach().clone() for w in lr.weights])
+    )
+    exported = learner.exported_net(member=1)
+    for i, weight in enumerate(exported.weights):
+        torch.testing.assert_close(weight.detach(), (snapshots[3][i][1] + snapshots[4][i][1]) / 2)
+    assert not torch.equal(exported.weights[0].detach(), learner.weights[0][1].detach())
+
+
+def test_standardized_export_has_zero_mean_unit_std_on_the_last_gradients_states(
+    demos, tmp_path
+) -> None:
+    one = demos.first(1)  # one expert episode: the gradient's expert states are known
+    learner = MLIRL("Pendulum-v1", one, [0], config(export_standardized=True)).learn(3)
+    agent_obs, _, _ = learner._agent_trajectories()
+    states = torch.from_numpy(
+        np.concatenate((agent_obs.reshape(-1, 3), one.observations.reshape(-1, 3)))
+    )
+    loaded = Registry(tmp_path).load(learner.export(Registry(tmp_path), "standardized").ref)
+    values = loaded.net(states).detach()
+    assert abs(float(values.mean())) < 1e-4 and abs(float(values.std()) - 1) < 1e-4
+    assert loaded.metadata["spec"]["out_scale"] != 1.0
+    raw = learner.reward_net(0)(states).detach()  # the same ordering: only shift and scale change
+    assert float(torch.corrcoef(torch.stack((raw, values)))[0, 1]) > 0.99999
 
 
 def test_exported_reward_names_the_code_it_was_trained_with(demos, tmp_path, monkeypatch) -> None:
