@@ -40,6 +40,18 @@ OBSERVATION_NAMES: tuple[str, ...] = (
     *(f"cfrc_ext_{body}_{k}" for body in range(14) for k in range(6)),
 )  # fmt: skip
 
+#: The torso's (root body's) own state: height, orientation, linear and angular velocity. Every
+#: ant morphology has it with the same meaning, whatever its legs, so a reward of it alone cannot
+#: ask a changed robot to reproduce the source robot's leg motions or foot contacts.
+TORSO_INDICES: tuple[int, ...] = (0, 1, 2, 3, 4, 13, 14, 15, 16, 17, 18)
+TORSO_TEXT = "0-4 and 13-18: torso height, orientation, linear and angular velocity"
+
+#: Named observation subsets a reward can read (``ml_irl.obs_indices=NAME``).
+FEATURE_SETS: dict[str, tuple[int, ...]] = {
+    "torso": TORSO_INDICES,
+    "no_contacts": tuple(range(27)),  # qpos[2:] and qvel, without the 84 contact-force entries
+}
+
 
 def state_reward(obs: np.ndarray) -> np.ndarray:
     """The part of the true reward that a state alone determines, for observations (..., 111):

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+import torch
 
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
@@ -47,11 +48,15 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
         assert (run_dir / "stages" / stage / "done.json").is_file(), stage
     results = json.loads((run_dir / "results.json").read_text())
     assert results["kind"] == kind and results["seeds"] == [0, 1]
-    for mode in ("deterministic", "stochastic"):
-        row = results["results"][mode]
-        assert len(row["ml_irl"]["values"]) == len(row["ground_truth"]["values"]) == 2
+    for by_mode in results["results"].values():
+        for mode in ("deterministic", "stochastic"):
+            row = by_mode[mode]
+            assert len(row["method"]) == len(row["ground_truth"]) == len(row["per_seed"]) == 2
+            assert row["interval"] is None  # two seeds: no interval is claimed
+            assert row["worst"] == min(row["per_seed"])
     report = (run_dir / "report.md").read_text()
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
+    assert "no interval (2 seeds)" in report and "all 111 observation entries" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
     for ref in refs:  # the learned rewards are in the registry, intact
@@ -138,7 +143,7 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     results = check_run_folder(
         tmp_path / "run", "data_transfer", ["1_ml_irl_destination", "2_sac_true_reward"]
     )
-    assert results["curves"]["ml_irl"], "the ML-IRL policy is evaluated in the destination"
+    assert results["curves"]["ML-IRL agent"], "the ML-IRL policy is evaluated in the destination"
     # A second run with the same destination, seeds and settings reuses the (deterministic) baseline.
     second = command(
         "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "again"), env=registry_env
@@ -160,6 +165,49 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     different = command("transfer.data", "--budget", "smoke", "--seeds", "0", "2", "--out", str(tmp_path / "other"),
                         env=registry_env)  # fmt: skip
     assert different.returncode == 0 and "reusing" not in different.stderr
+
+
+def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
+    tmp_path, registry_env, monkeypatch
+) -> None:
+    from transfer import data
+    from transfer.cli import run
+    from transfer.sac import SAC
+
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
+    seen = []  # (agent, relabelled rewards or None) of every update
+    update = SAC.update
+
+    def spy(self, reward_fn=None):
+        if reward_fn is not None and self.steps % 250 == 0:
+            index = self.buffer.sample_index(8, [torch.Generator().manual_seed(0)] * self.n)
+            batch = self.buffer.batch(index, self.device)
+            seen.append((self, batch.observations, reward_fn(batch)))
+        return update(self, reward_fn)
+
+    monkeypatch.setattr(SAC, "update", spy)
+    argv = [
+        "--budget",
+        "smoke",
+        "--set",
+        "retrain=true",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+    ]
+    assert run(data.main, data.build_parser(), argv) == 0
+    results = check_run_folder(tmp_path / "run", "data_transfer",
+                               ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"])  # fmt: skip
+    assert list(results["results"]) == ["ML-IRL agent", "SAC retrained on the learned reward"]
+    # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
+    refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
+    nets = [Registry().load(ref).net for ref in refs]
+    assert len({id(agent) for agent, _, _ in seen}) == 2  # ML-IRL's agent, then one fresh SAC
+    agent, obs, rewards = seen[-1]
+    assert agent.steps <= 1_000 and agent.env_id == "transfer/DisabledAnt-v0"
+    for member, net in enumerate(nets):
+        torch.testing.assert_close(rewards[member], net(obs[member]).detach())
+    assert "SAC retrained on the learned reward" in (tmp_path / "run" / "report.md").read_text()
 
 
 def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:

@@ -3,7 +3,9 @@
 ``python -m transfer.data --src custom_ant --dst disabled_ant`` runs state-only ML-IRL in
 Disabled-Ant with the Custom-Ant expert's demonstrations (the learner never sees a Custom-Ant
 transition), evaluates its policy in the destination with the true reward at regular points,
-trains the ground-truth baseline (SAC on the true reward, same seeds) and writes a report.
+trains the ground-truth baseline (SAC on the true reward, same seeds) and writes a report. With
+``--set retrain=true`` a fresh SAC is also trained in the destination on the final learned
+rewards: a second read-out, labelled as such (the paper's number is the ML-IRL agent's).
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
 
@@ -17,8 +19,10 @@ from transfer.pipeline import (
     add_common_arguments,
     ground_truth,
     load_demos,
+    load_rewards,
     ml_irl_stage,
     resolve,
+    train_and_evaluate,
     write_report,
 )
 
@@ -46,8 +50,14 @@ def main(args) -> int:
         evaluate_env=config.dst,
     )
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
+    readouts = {"ML-IRL agent": learned}
+    if config.retrain:
+        rewards = load_rewards(learned["rewards"], config.dst)
+        readouts["SAC retrained on the learned reward"] = train_and_evaluate(
+            pipeline, "3_sac_learned_reward", config.dst, rewards
+        )
     write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "
-                 f"{', '.join(learned['rewards'])}", learned, baseline, {"rewards": learned["rewards"]})  # fmt: skip
+                 f"{', '.join(learned['rewards'])}", readouts, baseline, {"rewards": learned["rewards"]})  # fmt: skip
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0

@@ -32,13 +32,14 @@ import torch
 
 import assets
 import envs
-from envs.ant import OBSERVATION_NAMES, state_reward
+from envs.ant import FEATURE_SETS, OBSERVATION_NAMES, TORSO_INDICES, TORSO_TEXT, state_reward
 from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
 from transfer.agreement import markdown as agreement_markdown
 from transfer.agreement import run_agreement, save_policies
+from transfer.analysis.stats import ratio_summary
 from transfer.cli import ArgumentParser, UsageError, env_name
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
@@ -57,6 +58,8 @@ from transfer.rollouts import Demonstrations, evaluate
 from transfer.sac import SAC, SACConfig
 
 DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
+
+MODES = ("deterministic", "stochastic")
 
 #: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
 PAPER_TABLE_2 = {"ground_truth": 320.15, "reward_transfer": 187.69, "data_transfer": 221.51}
@@ -113,6 +116,9 @@ class PipelineConfig:
     ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
     threads: int = 1
+    retrain: bool = False
+    """data transfer: also train a fresh SAC in the destination on the final learned rewards, a
+    second read-out beside ML-IRL's own agent (the paper's number is the agent's)"""
 
 
 # ---------------------------------------------------------------------------------- config
@@ -249,6 +255,13 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         if key in SCHEDULED:
             raise UsageError(f"--set {key}: the schedule decides it; set {SCHEDULED[key]}")
         apply_override(config, key, value)
+    if isinstance(config.ml_irl.obs_indices, list):
+        config.ml_irl.obs_indices = tuple(config.ml_irl.obs_indices)
+    if isinstance(config.ml_irl.obs_indices, str):  # a named feature set
+        if config.ml_irl.obs_indices not in FEATURE_SETS:
+            raise UsageError(f"--set ml_irl.obs_indices={config.ml_irl.obs_indices}: a list of indices or one of "
+                             f"{', '.join(sorted(FEATURE_SETS))}")  # fmt: skip
+        config.ml_irl.obs_indices = FEATURE_SETS[config.ml_irl.obs_indices]
     config.ml_irl.iterations = config.schedule.irl_iterations
     config.ml_irl.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -563,35 +576,30 @@ def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:
 
 
 # ---------------------------------------------------------------------------------- report
-def summarize(values: list[float]) -> dict[str, float]:
-    return {
-        "mean": float(np.mean(values)),
-        "std": float(np.std(values)),
-        "values": list(map(float, values)),
-    }
-
-
 def write_report(
     run: Run,
     method: str,
-    method_result: dict[str, Any],
+    readouts: dict[str, dict[str, Any]],
     baseline: dict[str, Any],
     extra: dict[str, Any],
 ) -> dict[str, Any]:
-    """results.json, report.md (a Table-2-style table and the reward agreement of
-    ``transfer.agreement``), agreement.json and curves.png."""
+    """results.json, report.md (a Table-2-style table with a bootstrap interval over seeds, the
+    per-seed values and the reward agreement of ``transfer.agreement``), agreement.json and
+    curves.png. ``readouts`` maps a label to a stage result; the first is the headline."""
     cfg = run.config
-    rows = {}
-    for mode in ("deterministic", "stochastic"):
-        ours, truth = method_result["final"][mode], baseline["final"][mode]
-        rows[mode] = {"ml_irl": summarize(ours), "ground_truth": summarize(truth),
-                      "ratio": float(np.mean(ours) / np.mean(truth)) if np.mean(truth) != 0 else float("nan")}  # fmt: skip
+    summaries = {label: {mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
+                         for mode in MODES} for label, result in readouts.items()}  # fmt: skip
+    headline = next(iter(readouts))
+    paper_ratio = PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]
     results = {
         "kind": cfg.kind, "src": envs.resolve_env_id(cfg.src), "dst": envs.resolve_env_id(cfg.dst), "seeds": cfg.seeds,
-        "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes, "results": rows,
-        "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"],
-                  "ratio": PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]},
-        "curves": {"ml_irl": method_result["curve"], "ground_truth": baseline["curve"]},
+        "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes,
+        "reward_features": reward_features(cfg.ml_irl.obs_indices),
+        "headline": headline,
+        "results": {label: {mode: summary.to_json() for mode, summary in by_mode.items()}
+                    for label, by_mode in summaries.items()},
+        "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"], "ratio": paper_ratio},
+        "curves": {"ground_truth": baseline["curve"], **{label: r["curve"] for label, r in readouts.items()}},
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
         "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "command": run.commands[0],
@@ -600,19 +608,33 @@ def write_report(
     }  # fmt: skip
     storage.atomic_write_json(run.dir / "results.json", results)
     title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
+    best = summaries[headline]["deterministic"]
     lines = [
         f"# {title}: {results['src']} -> {results['dst']}",
         "",
-        f"Budget `{cfg.budget}`, seeds {cfg.seeds}, true return over {cfg.schedule.eval_episodes} episodes of 500 steps "
-        f"per seed at the end of training; mean +- std over seeds.",
+        f"**{best.ratio:.2f} of the ground truth** ({best.interval_text()}, worst seed {best.worst_seed}: "
+        f"{best.worst:.2f}; {len(cfg.seeds)} seeds, budget `{cfg.budget}`, deterministic policy); the paper "
+        f"reports {paper_ratio:.2f}. The reward reads {results['reward_features']}.",
         "",
-        "| setting | policy | ML-IRL (state-only) | ground-truth SAC | ratio | paper ratio |",
-        "|---|---|---|---|---|---|",
-    ]
-    for mode, row in rows.items():
-        lines.append(f"| {title.lower()} | {mode} | {row['ml_irl']['mean']:.1f} +- {row['ml_irl']['std']:.1f} | "
-                     f"{row['ground_truth']['mean']:.1f} +- {row['ground_truth']['std']:.1f} | {row['ratio']:.2f} | "
-                     f"{results['paper']['ratio']:.2f} ({PAPER_TABLE_2[cfg.kind]} / {PAPER_TABLE_2['ground_truth']}) |")  # fmt: skip
+        f"True return over {cfg.schedule.eval_episodes} episodes of 500 steps per seed at the end of training; mean +- "
+        "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds); 95% interval: paired "
+        "percentile bootstrap over seeds (scipy.stats.bootstrap).",
+        "",
+        "| read-out | policy | return | ground-truth SAC | ratio | 95% CI | worst seed | paper ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for label, by_mode in summaries.items():
+        for mode, row in by_mode.items():
+            interval = f"[{row.interval[0]:.2f}, {row.interval[1]:.2f}]" if row.interval else "n/a"
+            lines.append(f"| {label} | {mode} | {row.method_mean:.1f} +- {row.method_std:.1f} | "
+                         f"{row.ground_truth_mean:.1f} +- {row.ground_truth_std:.1f} | {row.ratio:.2f} | {interval} | "
+                         f"{row.worst:.2f} (seed {row.worst_seed}) | {paper_ratio:.2f} |")  # fmt: skip
+    lines += ["", "Per seed (deterministic policy): true return, and its ratio to the same seed's ground truth.", "",
+              "| seed | ground-truth SAC | " + " | ".join(summaries) + " |", "|---|---|" + "---|" * len(summaries)]  # fmt: skip
+    for i, seed in enumerate(cfg.seeds):
+        cells = [f"{by_mode['deterministic'].method[i]:.1f} ({by_mode['deterministic'].per_seed[i]:.2f})"
+                 for by_mode in summaries.values()]  # fmt: skip
+        lines.append(f"| {seed} | {best.ground_truth[i]:.1f} | " + " | ".join(cells) + " |")
     resumed = (
         f" (resumed {len(run.commands) - 1} time(s), last with `{run.commands[-1]}`)"
         if run.commands[1:]
@@ -620,15 +642,34 @@ def write_report(
     )
     lines += ["", f"Method: {method}.", f"Command: `{results['command']}`{resumed}", f"Machine: {results['machine']}; wall time "
               f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
+    if cfg.budget != "paper":
+        lines += ["", f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations): the README's Table 2 says "
+                  "what the `paper` budget gave on held-out seeds, and how well this budget predicts it."]  # fmt: skip
     agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
     lines += ["", agreement_markdown(agreement)]
     (run.dir / "report.md").write_text("\n".join(lines) + "\n")
-    plot_curves(run.dir / "curves.png", title, method_result["curve"], baseline["curve"])
+    plot_curves(
+        run.dir / "curves.png",
+        title,
+        {label: r["curve"] for label, r in readouts.items()},
+        baseline["curve"],
+    )
     return results
 
 
+def reward_features(indices: tuple[int, ...] | None) -> str:
+    """What a reward reads, in words: all entries, or the named ones."""
+    if indices is None:
+        return f"all {len(OBSERVATION_NAMES)} observation entries"
+    if list(indices) == list(TORSO_INDICES):
+        return f"the torso's state only ({len(indices)} entries: observation {TORSO_TEXT})"
+    if list(indices) == list(FEATURE_SETS["no_contacts"]):
+        return "the 27 joint-space entries (no contact forces)"
+    return f"{len(indices)} observation entries {list(indices)}"
+
+
 def plot_curves(
-    path: Path, title: str, method_curve: list[dict], baseline_curve: list[dict]
+    path: Path, title: str, method_curves: dict[str, list[dict]], baseline_curve: list[dict]
 ) -> None:
     import matplotlib
 
@@ -636,17 +677,15 @@ def plot_curves(
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-    for ax, mode in zip(axes, ("deterministic", "stochastic"), strict=True):
-        for label, curve, color in (
-            ("ML-IRL", method_curve, "C0"),
-            ("ground-truth SAC", baseline_curve, "C1"),
-        ):
+    curves = [("ground-truth SAC", baseline_curve), *method_curves.items()]
+    for ax, mode in zip(axes, MODES, strict=True):
+        for k, (label, curve) in enumerate(curves):
             if not curve:
                 continue
             steps = np.array([p["step"] for p in curve])
             values = np.array([p[mode] for p in curve])
-            ax.plot(steps, values.mean(1), color=color, label=label)
-            ax.fill_between(steps, values.min(1), values.max(1), color=color, alpha=0.2)
+            ax.plot(steps, values.mean(1), color=f"C{k}", label=label)
+            ax.fill_between(steps, values.min(1), values.max(1), color=f"C{k}", alpha=0.2)
         ax.set_title(f"{title}: {mode} policy")
         ax.set_xlabel("env steps in the destination")
         ax.grid(alpha=0.3)

@@ -72,7 +72,9 @@ def main(args) -> int:
     rewards = load_rewards(refs, config.dst)
     transfer = train_and_evaluate(pipeline, "2_sac_learned_reward", config.dst, rewards)
     baseline = ground_truth(pipeline, "3_sac_true_reward", config.dst)
-    results = write_report(pipeline, method, transfer, baseline, {"rewards": refs})
+    results = write_report(
+        pipeline, method, {"SAC on the learned reward": transfer}, baseline, {"rewards": refs}
+    )
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0 if results else 1

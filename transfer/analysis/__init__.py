@@ -1,0 +1,1 @@
+"""What the platform says about runs: statistics over seeds and tables of run folders."""

@@ -1,0 +1,96 @@
+"""How sure a transfer result is: ratios to the ground truth over seeds, with bootstrap intervals.
+
+For seeds i = 1..n with true return m_i of the method and g_i of SAC on the true reward (the same
+seed, the same destination), the headline is the ratio of means, as in the paper's Table 2,
+
+    R = mean_i m_i / mean_i g_i,
+
+its 95% interval is a paired percentile bootstrap over seeds (``scipy.stats.bootstrap``: seeds
+are resampled with their own ground truth), and the worst seed is min_i m_i / g_i. With fewer
+than three seeds no interval is given: a bootstrap over two values says nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+RESAMPLES = 10_000
+MIN_SEEDS_FOR_INTERVAL = 3
+
+
+@dataclass(frozen=True)
+class RatioSummary:
+    """A method's true returns against the ground truth's, seed by seed."""
+
+    seeds: list[int]
+    method: list[float]
+    """true return of the method, per seed"""
+    ground_truth: list[float]
+    """true return of SAC on the true reward, per seed"""
+    per_seed: list[float]
+    """m_i / g_i"""
+    method_mean: float
+    method_std: float
+    """population std over seeds (ddof 0), as the paper's tables"""
+    ground_truth_mean: float
+    ground_truth_std: float
+    ratio: float
+    """mean m / mean g (the paper's ratio)"""
+    interval: tuple[float, float] | None
+    """95% paired percentile bootstrap interval of ``ratio`` (None: under three seeds)"""
+    worst_seed: int
+    worst: float
+    """min_i m_i / g_i"""
+
+    def to_json(self) -> dict[str, Any]:
+        document = asdict(self)
+        document["interval"] = list(self.interval) if self.interval else None
+        return document
+
+    def interval_text(self) -> str:
+        if self.interval is None:
+            return f"no interval ({len(self.seeds)} seeds)"
+        return f"95% CI [{self.interval[0]:.2f}, {self.interval[1]:.2f}]"
+
+
+def _ratio_of_means(method: np.ndarray, truth: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(method, axis=axis) / np.mean(truth, axis=axis)
+
+
+def ratio_summary(
+    seeds: Sequence[int], method: Sequence[float], ground_truth: Sequence[float], seed: int = 0
+) -> RatioSummary:
+    """Summarize paired per-seed returns; ``seed`` fixes the bootstrap's resampling."""
+    m, g = np.asarray(method, dtype=float), np.asarray(ground_truth, dtype=float)
+    if not (len(seeds) == len(m) == len(g)) or len(m) == 0:
+        raise ValueError("need one method and one ground-truth return per seed")
+    per_seed = m / g
+    interval = None
+    if len(m) >= MIN_SEEDS_FOR_INTERVAL and not np.allclose(per_seed, per_seed[0]):
+        result = stats.bootstrap((m, g), _ratio_of_means, paired=True, vectorized=True,
+                                 confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
+                                 method="percentile", rng=np.random.default_rng(seed))  # fmt: skip
+        low, high = result.confidence_interval
+        interval = (float(low), float(high))
+    worst = int(np.argmin(per_seed))
+    return RatioSummary(
+        seeds=[int(s) for s in seeds],
+        method=m.tolist(),
+        ground_truth=g.tolist(),
+        per_seed=per_seed.tolist(),
+        method_mean=float(m.mean()),
+        method_std=float(m.std()),
+        ground_truth_mean=float(g.mean()),
+        ground_truth_std=float(g.std()),
+        ratio=float(_ratio_of_means(m, g)) if g.mean() != 0 else math.nan,
+        interval=interval,
+        worst_seed=int(seeds[worst]),
+        worst=float(per_seed[worst]),
+    )
