@@ -332,7 +332,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 
 def test_help_explains_the_commands() -> None:
     for module, option in (("transfer.reward", "--seeds"), ("transfer.data", "--seeds"),
-                           ("transfer.expert", "--steps"), ("transfer.agreement", "--episodes")):  # fmt: skip
+                           ("transfer.expert", "--steps"), ("transfer.agreement", "--episodes"),
+                           ("transfer.table", "--out")):  # fmt: skip
         result = subprocess.run(
             [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
         )

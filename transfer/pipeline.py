@@ -34,7 +34,7 @@ import assets
 import envs
 from envs.ant import FEATURE_SETS, OBSERVATION_NAMES, TORSO_INDICES, TORSO_TEXT, state_reward
 from rewards import nets, storage
-from rewards.registry import Registry, RegistryError
+from rewards.registry import Registry, RegistryError, project_commit
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
 from transfer.agreement import markdown as agreement_markdown
@@ -148,6 +148,27 @@ def apply_override(config: Any, dotted: str, value: str) -> None:
     setattr(target, name, parsed)
 
 
+def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
+    """The configuration a run of ``kind`` at ``budget`` gets without any ``--set``."""
+    fields = {
+        "src": "custom_ant",
+        "dst": "disabled_ant",
+        "seeds": [0, 1],
+        "demos": str(DEFAULT_DEMOS),
+        **fields,
+    }
+    config = PipelineConfig(
+        kind=kind, budget=budget, schedule=dataclasses.replace(BUDGETS[budget]), **fields
+    )
+    if budget == "smoke":
+        config.ml_irl.agent_episodes = 1
+        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+        config.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+    config.ml_irl.iterations = config.schedule.irl_iterations
+    config.ml_irl.sac_steps = config.schedule.sac_steps
+    return config
+
+
 def config_from_json(document: dict[str, Any]) -> PipelineConfig:
     ml = document["ml_irl"]
     ml_config = MLIRLConfig(**{**ml, "sac": SACConfig(**{**ml["sac"], "hidden": tuple(ml["sac"]["hidden"])}),
@@ -239,15 +260,10 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         if not Path(args.demos).exists():
             raise UsageError(f"--demos {args.demos}: no such file")
         load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
-    schedule = dataclasses.replace(BUDGETS[args.budget])
-    config = PipelineConfig(kind=kind, src=args.src, dst=args.dst, seeds=list(args.seeds), budget=args.budget,
-                            schedule=schedule, demos=str(args.demos), demo_episodes=args.demo_episodes,
+    config = default_config(kind, args.budget, src=args.src, dst=args.dst, seeds=list(args.seeds),
+                            demos=str(args.demos), demo_episodes=args.demo_episodes,
                             reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
                             threads=args.threads)  # fmt: skip
-    if args.budget == "smoke":
-        config.ml_irl.agent_episodes = 1
-        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
-        config.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep:
@@ -602,7 +618,8 @@ def write_report(
         "curves": {"ground_truth": baseline["curve"], **{label: r["curve"] for label, r in readouts.items()}},
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
-        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "command": run.commands[0],
+        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "project_commit": project_commit(),
+        "command": run.commands[0],
         "resumed_with": run.commands[1:],
         **extra,
     }  # fmt: skip

@@ -1,0 +1,79 @@
+"""Statistics over seeds and the run table: the numbers a reader quotes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from envs.ant import TORSO_INDICES
+from transfer.analysis.stats import ratio_summary
+from transfer.analysis.table import markdown, run_rows
+from transfer.pipeline import default_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_worst_seed() -> None:
+    method, truth = (
+        [300.0, 100.0, 250.0, 330.0, 200.0, 280.0],
+        [400.0, 380.0, 360.0, 410.0, 390.0, 370.0],
+    )
+    summary = ratio_summary(range(100, 106), method, truth)
+    assert summary.ratio == pytest.approx(np.mean(method) / np.mean(truth))
+    assert summary.worst_seed == 101 and summary.worst == pytest.approx(100 / 380)
+    low, high = summary.interval
+    assert low < summary.ratio < high and high - low < 0.5
+    # Pairing matters: the interval is that of seeds resampled with their own ground truth.
+    assert summary.method_std == pytest.approx(np.std(method))
+    assert ratio_summary(range(6), method, truth).interval == summary.interval  # fixed resampling
+    assert ratio_summary([0, 1], method[:2], truth[:2]).interval is None  # two seeds: no interval
+    with pytest.raises(ValueError, match="one method and one ground-truth return per seed"):
+        ratio_summary([0, 1], [1.0], [1.0, 2.0])
+
+
+def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], **ml_irl) -> Path:
+    config = default_config(kind, "quick", seeds=[0, 1, 2])
+    config.ml_irl = dataclasses.replace(config.ml_irl, **ml_irl)
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps(dataclasses.asdict(config)))
+    for stage, final in finals.items():
+        (folder / "stages" / stage).mkdir(parents=True)
+        done = {"curve": [], "final": {"deterministic": final, "stochastic": final}}
+        (folder / "stages" / stage / "done.json").write_text(json.dumps(done))
+    (folder / "agreement.json").write_text(json.dumps({"kendall_tau": [0.5, 1.0, float("nan")]}))
+    return folder
+
+
+def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None:
+    reward = fake_run(tmp_path / "torso", "reward_transfer", {"2_sac_learned_reward": [300, 350, 100],
+                      "3_sac_true_reward": [400, 350, 400]}, obs_indices=TORSO_INDICES)  # fmt: skip
+    data = fake_run(tmp_path / "data", "data_transfer", {"1_ml_irl_destination": [200, 100, 300],
+                    "2_sac_true_reward": [400, 350, 400], "3_sac_learned_reward": [380, 300, 400]})  # fmt: skip
+    (row,) = run_rows(reward)
+    assert row.changes == "ml_irl.obs_indices=[0,1,2,3,4,13,14,15,16,17,18]"
+    assert row.summary.ratio == pytest.approx(750 / 1150) and row.summary.worst_seed == 2
+    assert row.kendall_tau == pytest.approx(0.75)  # NaN taus left out
+    rows = run_rows(data)
+    assert [r.readout for r in rows] == ["ML-IRL agent", "SAC retrained on the learned reward"]
+    assert rows[0].changes == "defaults"
+    text = markdown([row, *rows])
+    assert text.count("\n") == 4 and "**0.65**" in text and "0.25 (seed 2)" in text
+
+
+def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
+    fake_run(tmp_path / "half", "reward_transfer", {"2_sac_learned_reward": [1, 2, 3]})
+    for folder, message in (
+        (tmp_path / "half", "ground-truth stage is not finished"),
+        (tmp_path, "no config.json"),
+    ):
+        result = subprocess.run([sys.executable, "-m", "transfer.table", str(folder)], capture_output=True,
+                                text=True, cwd=ROOT)  # fmt: skip
+        assert (
+            result.returncode == 2 and message in result.stderr and result.stderr.count("\n") == 1
+        )

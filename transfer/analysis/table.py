@@ -1,0 +1,121 @@
+"""Tables of finished run folders: one row per read-out, with its interval over seeds.
+
+Rows are computed from what every run folder keeps whatever code made it (``config.json``, each
+stage's ``done.json`` and ``agreement.json``), not from its report, so that runs of different
+versions land in one table. A row names the settings in which its run differs from today's
+defaults for its kind and budget, as the ``--set`` arguments that would reproduce it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rewards import storage
+from transfer.analysis.stats import RatioSummary, ratio_summary
+
+#: The stages that each kind of run is read out from, with their labels; the first is the headline.
+READOUTS = {
+    "reward_transfer": {"sac_learned_reward": "SAC on the learned reward"},
+    "data_transfer": {"ml_irl_destination": "ML-IRL agent", "sac_learned_reward": "SAC retrained on the learned reward"},
+}  # fmt: skip
+NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
+
+
+class TableError(ValueError):
+    """A folder that is not a finished transfer run."""
+
+
+@dataclass(frozen=True)
+class Row:
+    run: str
+    """the run folder's name"""
+    kind: str
+    budget: str
+    changes: str
+    """settings that differ from today's defaults, as ``--set`` would give them ('defaults': none)"""
+    readout: str
+    summary: RatioSummary
+    """deterministic policy, final evaluation"""
+    kendall_tau: float | None
+    """mean rank agreement of the learned rewards with the true return (``transfer.agreement``)"""
+    commit: str | None
+
+
+def _flatten(document: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(document, dict):
+        flat = {}
+        for key, value in document.items():
+            flat |= _flatten(value, f"{prefix}{key}.")
+        return flat
+    return {prefix[:-1]: document}
+
+
+def changes(config: dict[str, Any]) -> str:
+    """The run's settings that differ from today's defaults for its kind and budget."""
+    from transfer.pipeline import default_config
+
+    default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"])))
+    ours = _flatten(config)
+    differ = []
+    for key, value in sorted(ours.items()):
+        if key.split(".")[0] in NOT_SETTINGS or key not in default:
+            continue
+        normal = list(value) if isinstance(value, tuple) else value
+        expected = list(default[key]) if isinstance(default[key], tuple) else default[key]
+        if normal != expected:
+            differ.append(f"{key}={json.dumps(normal, separators=(',', ':'))}")
+    return " ".join(differ) or "defaults"
+
+
+def run_rows(run_dir: Path) -> list[Row]:
+    """Every read-out of one finished run folder."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.json").is_file():
+        raise TableError(f"{run_dir}: not a run folder (no config.json)")
+    config = storage.read_json(run_dir / "config.json")
+    if config.get("kind") not in READOUTS:
+        raise TableError(f"{run_dir}: not a transfer run folder")
+    stages = {p.name.split("_", 1)[-1]: p for p in sorted((run_dir / "stages").glob("*_*"))}
+    truth = stages.get("sac_true_reward")
+    if truth is None or not (truth / "done.json").is_file():
+        raise TableError(f"{run_dir}: the ground-truth stage is not finished")
+    ground_truth = storage.read_json(truth / "done.json")["final"]["deterministic"]
+    agreement = run_dir / "agreement.json"
+    taus = storage.read_json(agreement)["kendall_tau"] if agreement.is_file() else []
+    taus = [t for t in taus if t == t]  # NaN where a reward ranked nothing
+    results = run_dir / "results.json"
+    commit = storage.read_json(results).get("project_commit") if results.is_file() else None
+    rows = []
+    for stage, label in READOUTS[config["kind"]].items():
+        if stage not in stages or not (stages[stage] / "done.json").is_file():
+            continue
+        final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
+        rows.append(Row(run=run_dir.name, kind=config["kind"], budget=config["budget"], changes=changes(config),
+                        readout=label, summary=ratio_summary(config["seeds"], final, ground_truth),
+                        kendall_tau=float(np.mean(taus)) if taus else None, commit=commit))  # fmt: skip
+    if not rows:
+        raise TableError(f"{run_dir}: no finished read-out stage")
+    return rows
+
+
+def markdown(rows: list[Row]) -> str:
+    """One line per row: settings, per-seed ratios, mean ratio with its interval, worst seed."""
+    lines = [
+        "| run | kind | budget | changes from the defaults | read-out | seeds | return | ground truth | ratio | 95% CI | worst seed | per-seed ratios | tau |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        s = row.summary
+        interval = f"[{s.interval[0]:.2f}, {s.interval[1]:.2f}]" if s.interval else "n/a"
+        tau = f"{row.kendall_tau:+.2f}" if row.kendall_tau is not None else ""
+        lines.append(f"| {row.run} | {row.kind.replace('_', ' ')} | {row.budget} | `{row.changes}` | {row.readout} | "
+                     f"{','.join(map(str, s.seeds))} | {s.method_mean:.1f} +- {s.method_std:.1f} | "
+                     f"{s.ground_truth_mean:.1f} +- {s.ground_truth_std:.1f} | **{s.ratio:.2f}** | {interval} | "
+                     f"{s.worst:.2f} (seed {s.worst_seed}) | {' '.join(f'{r:.2f}' for r in s.per_seed)} | {tau} |")  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,47 @@
+"""Tabulate finished transfer runs: ratio to the ground truth, 95% interval, worst seed, per run.
+
+``python -m transfer.table RUN_DIR [RUN_DIR ...]`` prints one markdown row per read-out (SAC on
+the learned reward; the ML-IRL agent and, when run, the retrained SAC of data transfer), naming
+the settings in which each run differs from today's defaults; ``--out`` also writes it to a file
+and ``--json`` writes the rows as JSON. This is how the README's tables are made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+from rewards import storage
+from transfer.analysis.table import TableError, markdown, run_rows
+from transfer.cli import ArgumentParser, UsageError, run
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.table", description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "runs", nargs="+", type=Path, metavar="RUN_DIR", help="finished run folders"
+    )
+    parser.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
+    parser.add_argument("--json", type=Path, default=None, help="write the rows as JSON here")
+    return parser
+
+
+def main(args) -> int:
+    rows = []
+    for folder in args.runs:
+        try:
+            rows += run_rows(folder)
+        except (TableError, storage.CorruptFileError) as error:
+            raise UsageError(str(error)) from None
+    text = markdown(rows)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+    if args.json:
+        storage.atomic_write_json(args.json, [dataclasses.asdict(row) for row in rows])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
