@@ -170,7 +170,7 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
 def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     tmp_path, registry_env, monkeypatch
 ) -> None:
-    from transfer import data
+    from transfer import data, pipeline
     from transfer.cli import run
     from transfer.sac import SAC
 
@@ -186,6 +186,14 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
         return update(self, reward_fn)
 
     monkeypatch.setattr(SAC, "update", spy)
+    episodes = []  # per evaluation point: the learning curve's points are cheaper than the final one
+    evaluate_members = pipeline.evaluate_members
+
+    def counting(agent, env, n, seed):
+        episodes.append(n)
+        return evaluate_members(agent, env, n, seed)
+
+    monkeypatch.setattr(pipeline, "evaluate_members", counting)
     argv = [
         "--budget",
         "smoke",
@@ -196,6 +204,9 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
         "--no-progress",
     ]
     assert run(data.main, data.build_parser(), argv) == 0
+    assert (
+        episodes == [1, 2] * 3
+    )  # ML-IRL agent, ground truth, retrained SAC: curve point, then final
     results = check_run_folder(tmp_path / "run", "data_transfer",
                                ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"])  # fmt: skip
     assert list(results["results"]) == ["ML-IRL agent", "SAC retrained on the learned reward"]

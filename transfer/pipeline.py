@@ -70,25 +70,37 @@ class Budget:
     """How much work each stage gets (per seed)."""
 
     irl_iterations: int
-    sac_steps: int  # per ML-IRL iteration
-    transfer_steps: int  # SAC in the destination (reward transfer and ground truth)
-    eval_every: int  # env steps between evaluations
+    """ML-IRL iterations"""
+    sac_steps: int
+    """env steps per ML-IRL iteration"""
+    transfer_steps: int
+    """SAC's env steps in the destination (reward transfer, data transfer's retrained read-out,
+    the ground truth)"""
+    eval_every: int
+    """env steps between evaluations of the destination SAC"""
     eval_episodes: int
-    irl_eval_every: int  # ML-IRL iterations between evaluations (data transfer)
-    irl_checkpoint_every: int  # ML-IRL iterations between checkpoints (replay buffers included)
-    irl_record_every: int = 50  # ML-IRL iterations between MCAP recordings of an agent episode
+    """episodes per policy in the final evaluation, the one results are read from"""
+    curve_episodes: int
+    """episodes per policy in the evaluations before it (the learning curve): they cost as many
+    env steps as training itself when as many as the final one's"""
+    irl_eval_every: int
+    """ML-IRL iterations between evaluations in the destination (data transfer)"""
+    irl_checkpoint_every: int
+    """ML-IRL iterations between checkpoints (replay buffers included)"""
+    irl_record_every: int = 50
+    """ML-IRL iterations between MCAP recordings of an agent episode"""
 
 
 BUDGETS = {
     # End to end in well under 3 minutes on 2 cores: used by the tests.
-    "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2, irl_eval_every=1,
-                    irl_checkpoint_every=1, irl_record_every=1),
-    # About an hour on 2 CPU cores for both commands run side by side (README).
+    "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2,
+                    curve_episodes=1, irl_eval_every=1, irl_checkpoint_every=1, irl_record_every=1),
+    # A fifth of the paper's ML-IRL iterations, 150k destination steps.
     "quick": Budget(irl_iterations=100, sac_steps=2_500, transfer_steps=150_000, eval_every=15_000, eval_episodes=20,
-                    irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=50),
-    # The reference configuration: 500 iterations of 2,500 steps, 250k transfer steps, evaluated every 5k.
-    "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=5_000, eval_episodes=20,
-                    irl_eval_every=2, irl_checkpoint_every=10, irl_record_every=100),
+                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=50),
+    # The reference configuration: 500 iterations of 2,500 steps, 250k destination steps.
+    "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=10_000, eval_episodes=20,
+                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=100),
 }  # fmt: skip
 
 
@@ -416,10 +428,9 @@ def train_and_evaluate(
     while agent.steps < schedule.transfer_steps:
         agent.learn(min(schedule.eval_every, schedule.transfer_steps - agent.steps), reward_fn=reward_fn,
                     progress=run.progress, log=lambda r: run.log({"stage": stage, **r}))  # fmt: skip
-        point = {
-            "step": agent.steps,
-            **evaluate_members(agent, env, schedule.eval_episodes, seed=1_000_000),
-        }
+        final = agent.steps >= schedule.transfer_steps
+        episodes = schedule.eval_episodes if final else schedule.curve_episodes
+        point = {"step": agent.steps, **evaluate_members(agent, env, episodes, seed=1_000_000)}
         curve.append(point)
         run.log({"stage": stage, "event": "evaluation", **point})
 
@@ -452,7 +463,8 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     cfg, schedule = run.config, run.config.schedule
     key = {"env": envs.resolve_env_id(env), "seeds": cfg.seeds, "sac": asdict(cfg.sac), "threads": cfg.threads,
            "steps": schedule.transfer_steps, "eval_every": schedule.eval_every,
-           "eval_episodes": schedule.eval_episodes, "version": __version__}  # fmt: skip
+           "eval_episodes": schedule.eval_episodes, "curve_episodes": schedule.curve_episodes,
+           "version": __version__}  # fmt: skip
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
     cache = run.dir.parent / "baselines" / digest / "done.json"
     if run.done(stage) is None and cache.exists():
@@ -515,7 +527,9 @@ def ml_irl_stage(
                          learned_reward=recorded_reward(net))  # fmt: skip
         if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
             point = {"iteration": learner.iteration, "step": learner.agent.steps,
-                     **evaluate_members(learner.agent, evaluate_env, cfg.schedule.eval_episodes, seed=1_000_000)}  # fmt: skip
+                     **evaluate_members(learner.agent, evaluate_env,
+                                        cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
+                                        seed=1_000_000)}  # fmt: skip
             curve.append(point)
             run.log({"stage": stage, "event": "evaluation", **point})
         if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
