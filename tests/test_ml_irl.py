@@ -186,3 +186,26 @@ def test_exported_reward_equals_the_learned_one(demos, tmp_path, inputs: str) ->
 def test_mismatched_demonstrations_are_refused(demos) -> None:
     with pytest.raises(ValueError, match="200-step episodes"):
         MLIRL("custom_ant", demos, [0], config(sac_steps=500, agent_episodes=1))
+
+
+def test_oracle_pick_is_the_reward_of_the_iteration_with_the_best_true_return(
+    demos, tmp_path
+) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
+    returns, snapshots = (
+        [],
+        [[w.detach().clone() for w in learner.weights]],
+    )  # snapshots[k]: theta_k
+
+    def record(lr: MLIRL, metrics) -> None:
+        returns.append(metrics["agent_true_return"])  # of SAC trained on theta_(k-1)
+        snapshots.append([w.detach().clone() for w in lr.weights])
+
+    learner.learn(4, on_iteration=record)
+    for member in (0, 1):
+        best = int(np.argmax([r[member] for r in returns]))
+        assert learner.oracle_iteration[member] == best
+        torch.testing.assert_close(learner.exported_net(member, oracle=True).weights[0].detach(),
+                                   snapshots[best][0][member])  # fmt: skip
+    artifact = learner.export(Registry(tmp_path), "oracle", member=1, oracle=True)
+    assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle_iteration[1]

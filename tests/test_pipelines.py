@@ -230,6 +230,8 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         "--no-progress",
         "--budget",
         "smoke",
+        "--set",
+        "oracle=true",
         "--out",
         str(run_dir),
     ]
@@ -247,11 +249,18 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     resumed = command("transfer.reward", "--resume", str(run_dir), env=registry_env)
     assert resumed.returncode == 0, resumed.stderr
     assert "1_ml_irl_source: already done" in resumed.stderr
-    check_run_folder(
-        run_dir, "reward_transfer", ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"]
-    )
+    stages = ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward", "4_sac_oracle_reward"]
+    check_run_folder(run_dir, "reward_transfer", stages)
     results = json.loads((run_dir / "results.json").read_text())
     assert "--out" in results["command"] and "--resume" in results["resumed_with"][0]
+    # The oracle pick is its own read-out, on its own (labelled) rewards.
+    assert list(results["results"]) == ["SAC on the learned reward",
+                                        "SAC on the oracle-selected reward (picked by true return)"]  # fmt: skip
+    oracle = json.loads((run_dir / "rewards.json").read_text())["oracle_rewards"]
+    assert [ref.split("@")[0] for ref in oracle] == [
+        f"reward_transfer-CustomAnt-v0-seed{s}-oracle" for s in (0, 1)
+    ]
+    assert all("oracle_iteration" in Registry().load(ref).metadata["metrics"] for ref in oracle)
     for name in Registry().names():  # one version per seed: the finished stage was not redone
         assert Registry().versions(name) == [1]
 

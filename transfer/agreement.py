@@ -42,6 +42,7 @@ from transfer.rollouts import PolicyFn, rollout
 STAGE_LABELS = {
     "sac_learned_reward": "SAC on the learned reward",
     "sac_true_reward": "SAC on the true reward",
+    "sac_oracle_reward": "SAC on the oracle-selected reward",
     "ml_irl_destination": "ML-IRL agent",
 }
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 
+from transfer.analysis.table import READOUTS
 from transfer.cli import ArgumentParser, run
 from transfer.pipeline import (
     Run,
@@ -50,10 +51,11 @@ def main(args) -> int:
         evaluate_env=config.dst,
     )
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
-    readouts = {"ML-IRL agent": learned}
+    labels = READOUTS["data_transfer"]
+    readouts = {labels["ml_irl_destination"]: learned}
     if config.retrain:
         rewards = load_rewards(learned["rewards"], config.dst)
-        readouts["SAC retrained on the learned reward"] = train_and_evaluate(
+        readouts[labels["sac_learned_reward"]] = train_and_evaluate(
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )
     write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "

@@ -22,10 +22,17 @@ What is exported: the last iteration's reward, or the mean of its parameters ove
 iterations (``export_average``), optionally standardized, r' = (r - m) / s with m and s the mean
 and std of r over the last gradient's expert and agent states (``export_standardized``): a
 learned reward has no scale of its own, and the learner that reuses it is not scale-invariant.
+
+For comparison only, each member also keeps its *oracle* reward: the reward theta_k of the
+iteration whose SAC phase reached the best true return (the stochastic return of the episodes
+SAC collected). Selecting by the true return is what a user without the true reward cannot do;
+the reference code's published transfer used such a pick, and ``exported_net(oracle=True)``
+lets a pipeline report it as its own, labelled read-out.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -167,6 +174,11 @@ class MLIRL:
         self.averaged = 0
         # Per member: mean and std of the exported reward over the last gradient's states.
         self.export_stats = [(0.0, 1.0)] * self.n
+        # The oracle pick: parameters, true return, iteration and standardization of each member.
+        self.oracle_parameters = [p.detach().clone() for p in (*self.weights, *self.biases)]
+        self.oracle_return = torch.full((self.n,), -math.inf)
+        self.oracle_iteration = [0] * self.n
+        self.oracle_stats = [(0.0, 1.0)] * self.n
         self.iteration = 0
         self.env_steps_per_s = float("nan")
         # The code that trains the reward: the commit it started from, and any it was resumed on.
@@ -200,12 +212,17 @@ class MLIRL:
             params = [total / self.averaged for total in self.parameter_sums]
         return params[: len(self.weights)], params[len(self.weights) :]
 
-    def exported_net(self, member: int = 0) -> RewardNet:
-        """Member's reward as ``export`` writes it (``export_average``, ``export_standardized``)."""
-        weights, biases = self._export_parameters()
+    def exported_net(self, member: int = 0, oracle: bool = False) -> RewardNet:
+        """Member's reward as ``export`` writes it (``export_average``, ``export_standardized``),
+        or its oracle pick (see the module docstring)."""
+        if oracle:
+            cut = len(self.weights)
+            weights, biases = self.oracle_parameters[:cut], self.oracle_parameters[cut:]
+        else:
+            weights, biases = self._export_parameters()
         spec = self.spec
         if self.config.export_standardized:
-            shift, scale = self.export_stats[member]
+            shift, scale = (self.oracle_stats if oracle else self.export_stats)[member]
             spec = replace(spec, out_shift=shift, out_scale=scale)
         return RewardNet(
             spec, [w[member].detach() for w in weights], [b[member, 0].detach() for b in biases]
@@ -284,6 +301,16 @@ class MLIRL:
             if cfg.reward_grad_penalty
             else torch.zeros(self.n)
         )
+        with torch.no_grad():  # the oracle pick: theta_k, under which SAC just reached this return
+            returns = agent_true.sum(-1).mean(-1)
+            for i in np.flatnonzero((returns > self.oracle_return).numpy()):
+                for snapshot, p in zip(
+                    self.oracle_parameters, (*self.weights, *self.biases), strict=True
+                ):
+                    snapshot[i] = p[i]
+                values = torch.cat((r_agent[i].flatten(), r_expert[i].flatten()))
+                self.oracle_stats[i] = (float(values.mean()), float(values.std().clamp_min(1e-6)))
+                self.oracle_return[i], self.oracle_iteration[i] = returns[i], self.iteration
         self.optimizer.zero_grad(set_to_none=True)
         (loss + cfg.reward_grad_penalty * penalty).sum().backward()
         self.optimizer.step()
@@ -350,8 +377,14 @@ class MLIRL:
 
     # ----------------------------------------------------------------------------- export, save, load
     def export(
-        self, registry: Registry, name: str, member: int = 0, metrics: dict[str, Any] | None = None
+        self,
+        registry: Registry,
+        name: str,
+        member: int = 0,
+        metrics: dict[str, Any] | None = None,
+        oracle: bool = False,
     ) -> Artifact:
+        """Save member's reward (its oracle pick with ``oracle``) to the registry as ``name``."""
         env = self.agent.envs[0]
         source_env = {"id": self.agent.env_id, "observation_shape": list(env.observation_space.shape),
                       "action_shape": list(env.action_space.shape), "seed": self.agent.seeds[member]}  # fmt: skip
@@ -367,7 +400,11 @@ class MLIRL:
             "project_commit": next((c for c in commits if c), None),
             "project_commits": commits,
         }
-        return registry.save(name, self.exported_net(member), algorithm="ml_irl", config=config, source_env=source_env,
+        if oracle:
+            metrics = {**(metrics or {}), "oracle_selected_by": "best true return of the agent's episodes",
+                       "oracle_iteration": self.oracle_iteration[member],
+                       "oracle_true_return": float(self.oracle_return[member])}  # fmt: skip
+        return registry.save(name, self.exported_net(member, oracle), algorithm="ml_irl", config=config, source_env=source_env,
                              iteration=self.iteration, metrics=metrics, provenance=provenance)  # fmt: skip
 
     def save(self, directory: Path, with_buffer: bool = True) -> None:
@@ -378,6 +415,8 @@ class MLIRL:
         }
         if self.averaged:
             tensors |= {f"sum_{i}": t for i, t in enumerate(self.parameter_sums)}
+        tensors |= {f"oracle_{i}": t for i, t in enumerate(self.oracle_parameters)}
+        tensors["oracle_return"] = self.oracle_return
         for key, state in self.optimizer.state_dict()["state"].items():
             tensors |= {f"adam_{key}_{k}": torch.as_tensor(v) for k, v in state.items()}
         meta = {
@@ -387,6 +426,8 @@ class MLIRL:
             "sample_rngs": [r.bit_generator.state for r in self.sample_rngs],
             "averaged": self.averaged,
             "export_stats": self.export_stats,
+            "oracle_iteration": self.oracle_iteration,
+            "oracle_stats": self.oracle_stats,
             "project_commits": self.project_commits,
         }
         meta["tensors_sha256"] = storage.save_tensors(directory / "reward.safetensors", tensors)
@@ -423,6 +464,11 @@ class MLIRL:
             for i, total in enumerate(learner.parameter_sums):
                 total.copy_(tensors[f"sum_{i}"])
         learner.export_stats = [tuple(s) for s in meta["export_stats"]]
+        for i, snapshot in enumerate(learner.oracle_parameters):
+            snapshot.copy_(tensors[f"oracle_{i}"])
+        learner.oracle_return = tensors["oracle_return"].clone()
+        learner.oracle_iteration = meta["oracle_iteration"]
+        learner.oracle_stats = [tuple(s) for s in meta["oracle_stats"]]
         learner.iteration = meta["iteration"]
         # None: unknown (checkpoints from before the commit was recorded, or no git checkout)
         learner.project_commits = meta.get("project_commits", [None])

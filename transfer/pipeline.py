@@ -128,6 +128,10 @@ class PipelineConfig:
     ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
     threads: int = 1
+    oracle: bool = False
+    """reward transfer: also train a SAC in the destination on each seed's oracle-selected
+    reward (the iteration with the best true return, as the reference code picked it): a
+    labelled read-out that uses the true reward, never the headline"""
     retrain: bool = False
     """data transfer: also train a fresh SAC in the destination on the final learned rewards, a
     second read-out beside ML-IRL's own agent (the paper's number is the agent's)"""
@@ -548,19 +552,26 @@ def ml_irl_stage(
         refs = storage.read_json(exported)["rewards"]
     else:
         registry = Registry()
-        refs = []
+        refs, oracle_refs = [], []
         for i, seed in enumerate(cfg.seeds):
             recent = learner.agent.stats.recent[i]
             metrics = {"agent_true_return": float(recent[-1]) if recent else None}
             name = f"{cfg.kind}-{envs.resolve_env_id(env).split('/')[-1]}-seed{seed}"
             refs.append(learner.export(registry, name, member=i, metrics=metrics).ref)
-        storage.atomic_write_json(exported, {"registry": str(registry.root), "rewards": refs})
+            if cfg.oracle:
+                oracle_refs.append(
+                    learner.export(registry, f"{name}-oracle", member=i, oracle=True).ref
+                )
+        document = {"registry": str(registry.root), "rewards": refs}
+        storage.atomic_write_json(
+            exported, document | ({"oracle_rewards": oracle_refs} if cfg.oracle else {})
+        )
     run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
+    oracle_refs = storage.read_json(exported).get("oracle_rewards", [])
     save_policies(folder / "policies", [learner.agent.policy(m) for m in range(learner.agent.n)], cfg.seeds,
                   env_id=learner.agent.env_id, iteration=learner.iteration, stage=stage)  # fmt: skip
-    return run.finish(
-        stage, {"rewards": refs, "curve": curve, "final": curve[-1] if curve else None}
-    )
+    return run.finish(stage, {"rewards": refs, "oracle_rewards": oracle_refs, "curve": curve,
+                              "final": curve[-1] if curve else None})  # fmt: skip
 
 
 def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL], None]:

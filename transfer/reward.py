@@ -10,6 +10,9 @@
 5. the ground-truth baseline: SAC in the destination on the true reward, same budget and seeds;
 6. a report (results.json, report.md, curves.png) in the run folder.
 
+With ``--set oracle=true`` a further SAC is trained on each seed's reward of the ML-IRL iteration
+with the best true return (the reference code's pick): reported as its own, labelled read-out.
+
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
 
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import sys
 
+from transfer.analysis.table import READOUTS
 from transfer.cli import ArgumentParser, run
 from transfer.pipeline import (
     Run,
@@ -71,10 +75,14 @@ def main(args) -> int:
         method = f"state-only ML-IRL in {config.src}, rewards {', '.join(refs)}"
     rewards = load_rewards(refs, config.dst)
     transfer = train_and_evaluate(pipeline, "2_sac_learned_reward", config.dst, rewards)
+    readouts = {READOUTS["reward_transfer"]["sac_learned_reward"]: transfer}
     baseline = ground_truth(pipeline, "3_sac_true_reward", config.dst)
-    results = write_report(
-        pipeline, method, {"SAC on the learned reward": transfer}, baseline, {"rewards": refs}
-    )
+    if config.oracle and not config.reward:
+        oracle = load_rewards(learned["oracle_rewards"], config.dst)
+        readouts[READOUTS["reward_transfer"]["sac_oracle_reward"]] = train_and_evaluate(
+            pipeline, "4_sac_oracle_reward", config.dst, oracle
+        )
+    results = write_report(pipeline, method, readouts, baseline, {"rewards": refs})
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0 if results else 1

@@ -21,7 +21,8 @@ from transfer.analysis.stats import RatioSummary, ratio_summary
 
 #: The stages that each kind of run is read out from, with their labels; the first is the headline.
 READOUTS = {
-    "reward_transfer": {"sac_learned_reward": "SAC on the learned reward"},
+    "reward_transfer": {"sac_learned_reward": "SAC on the learned reward",
+                        "sac_oracle_reward": "SAC on the oracle-selected reward (picked by true return)"},
     "data_transfer": {"ml_irl_destination": "ML-IRL agent", "sac_learned_reward": "SAC retrained on the learned reward"},
 }  # fmt: skip
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
