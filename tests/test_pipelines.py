@@ -175,17 +175,16 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     from transfer.sac import SAC
 
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
-    seen = []  # (agent, relabelled rewards or None) of every update
-    update = SAC.update
+    seen = []  # every SAC that learned on a learned reward, after it learned
+    learn = SAC.learn
 
-    def spy(self, reward_fn=None):
-        if reward_fn is not None and self.steps % 250 == 0:
-            index = self.buffer.sample_index(8, [torch.Generator().manual_seed(0)] * self.n)
-            batch = self.buffer.batch(index, self.device)
-            seen.append((self, batch.observations, reward_fn(batch)))
-        return update(self, reward_fn)
+    def spy(self, steps, reward_fn=None, **kwargs):
+        result = learn(self, steps, reward_fn, **kwargs)
+        if reward_fn is not None:
+            seen.append(self)
+        return result
 
-    monkeypatch.setattr(SAC, "update", spy)
+    monkeypatch.setattr(SAC, "learn", spy)
     episodes = []  # per evaluation point: the learning curve's points are cheaper than the final one
     evaluate_members = pipeline.evaluate_members
 
@@ -213,11 +212,13 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
     refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
     nets = [Registry().load(ref).net for ref in refs]
-    assert len({id(agent) for agent, _, _ in seen}) == 2  # ML-IRL's agent, then one fresh SAC
-    agent, obs, rewards = seen[-1]
-    assert agent.steps <= 1_000 and agent.env_id == "transfer/DisabledAnt-v0"
+    assert len({id(agent) for agent in seen}) == 2  # ML-IRL's agent, then one fresh SAC
+    agent = seen[-1]
+    assert agent.steps == 1_000 and agent.env_id == "transfer/DisabledAnt-v0"
     for member, net in enumerate(nets):
-        torch.testing.assert_close(rewards[member], net(obs[member]).detach())
+        obs = torch.from_numpy(agent.buffer.observations[member, : agent.buffer.size])
+        learned = torch.from_numpy(agent.buffer.learned[member, : agent.buffer.size])
+        torch.testing.assert_close(learned, net(obs).detach())
     assert "SAC retrained on the learned reward" in (tmp_path / "run" / "report.md").read_text()
 
 

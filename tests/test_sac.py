@@ -149,21 +149,31 @@ def test_tampered_checkpoint_is_refused(tmp_path) -> None:
         SAC.load(tmp_path / "ckpt")
 
 
-def test_reward_fn_relabels_every_minibatch() -> None:
+def test_a_learned_reward_labels_each_stored_transition_once_per_learn_call() -> None:
     agent = SAC("Pendulum-v1", [0, 1], small_config())
     calls = []
 
     def reward_fn(batch):
-        calls.append(batch.observations.shape)
-        return torch.full(batch.rewards.shape, float(len(calls)))  # changes between calls
+        calls.append(tuple(batch.observations.shape))
+        return torch.full(batch.rewards.shape, 60.0)
 
     agent.learn(260, reward_fn=reward_fn)
-    assert calls == [(2, 64, 3)] * agent.updates and agent.updates == 60
+    assert calls == [(2, 1, 3)] * 260 and agent.updates == 60  # the buffer was empty: each new one
+    assert (agent.buffer.learned[:, :260] == 60).all() and (agent.buffer.rewards[:, :260] < 0).all()
     # A constant reward c gives soft Q-values near c / (1 - gamma) minus entropy terms:
     # with rewards of 60 the critics' values are far above the environment's (negative) returns.
     batch = agent.buffer.sample(64, agent.torch_gens)
     x = torch.cat((batch.observations, batch.actions), -1)
     assert forward(agent.critic.views, torch.cat((x, x))).mean() > 0
+    # The next call's reward relabels everything stored, in one batch, before the first update.
+    calls.clear()
+    agent.learn(
+        2, reward_fn=lambda b: calls.append(b.observations.shape[1]) or -b.observations[..., 0]
+    )
+    assert calls == [260, 1, 1]
+    np.testing.assert_array_equal(
+        agent.buffer.learned[:, :262], -agent.buffer.observations[:, :262, 0]
+    )
 
 
 def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:

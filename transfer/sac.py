@@ -16,7 +16,8 @@ The three gradients are computed together by hand (``compute_gradients``; the ac
 critic before this step's critic update, and L_pi does not move the critics), then one Adam step
 moves every parameter of every learner, which all live in one flat buffer. The reward ``r`` of
 each sampled minibatch comes from ``reward_fn`` when one is given (e.g. a learned reward that
-ML-IRL changes between calls), else from the environment.
+ML-IRL changes between calls; each stored transition is relabelled once per call), else from
+the environment.
 
 With ``SACConfig.compile`` on a CPU the whole update (minibatch gather, gradients, Adam, target
 step) is one call into ``sac_native.cpp``, the same computation in C++ around MKL's products:
@@ -209,16 +210,13 @@ class SAC:
         return torch.tanh(u).cpu().numpy()
 
     # ----------------------------------------------------------------------------- learning
-    def update(self, reward_fn: RewardFn | None = None) -> dict[str, torch.Tensor]:
-        """One gradient step of every learner; returns per-learner losses."""
+    def update(self, learned: bool = False) -> dict[str, torch.Tensor]:
+        """One gradient step of every learner, on the env's rewards or, with ``learned``, on the
+        buffer's relabelled ones (``learn`` keeps them current); returns per-learner losses."""
         cfg = self.config
         index = self.buffer.sample_index(cfg.batch_size, self.torch_gens)
-        batch = rewards = None
-        if reward_fn is not None:
-            batch = self.buffer.batch(index, self.device)
-            with torch.no_grad():
-                rewards = reward_fn(batch).detach().to(self.device, torch.float32).view(self.n, -1)
-        metrics = self._step(index, batch, rewards, self._noise(cfg.batch_size))
+        rewards = self.buffer.learned_rewards(index).to(self.device) if learned else None
+        metrics = self._step(index, None, rewards, self._noise(cfg.batch_size))
         self.updates += 1
         return metrics
 
@@ -419,15 +417,24 @@ class SAC:
         on_step: Callable[[SAC], None] | None = None,
     ) -> SAC:
         """Take ``steps`` more env steps per learner, with ``updates_per_step`` updates after each
-        once ``learning_starts`` steps have passed. Continues from where the last call stopped."""
+        once ``learning_starts`` steps have passed. Continues from where the last call stopped.
+
+        With ``reward_fn`` the updates use its rewards instead of the env's: it is fixed for the
+        call, so every stored transition is relabelled once now and each new one as it comes."""
         cfg = self.config
+        if reward_fn is not None:
+            self.buffer.relabel(reward_fn, 0, self.buffer.size)
         bar = tqdm(
             total=steps, disable=not progress, unit="step", dynamic_ncols=True, desc=self.env_id
         )
         start, start_updates, last = time.perf_counter(), self.updates, {}
         for _ in range(steps):
             warm_up = self.steps < cfg.learning_starts
-            for member, ret, length in self.step_envs(random=warm_up):
+            slot = self.buffer.position
+            finished = self.step_envs(random=warm_up)
+            if reward_fn is not None:
+                self.buffer.relabel(reward_fn, slot, slot + 1)
+            for member, ret, length in finished:
                 if log:
                     log(
                         {
@@ -440,7 +447,7 @@ class SAC:
                     )
             if not warm_up:
                 for _ in range(cfg.updates_per_step):
-                    last = self.update(reward_fn)
+                    last = self.update(learned=reward_fn is not None)
             if log and self.steps % log_every == 0 and last:
                 elapsed = time.perf_counter() - start
                 log({"event": "train", "step": self.steps, "updates": self.updates,

@@ -26,7 +26,11 @@ class Batch:
 
 
 class ReplayBuffer:
-    """``members`` ring buffers of ``capacity`` transitions; the stored reward is the env's."""
+    """``members`` ring buffers of ``capacity`` transitions; the stored reward is the env's.
+
+    ``learned`` holds a second reward per transition, written by ``relabel`` from a learned
+    reward: computed once per stored transition (and again when the reward changes) rather than
+    once per time a minibatch draws it, which, with 256 draws per env step, costs far more."""
 
     def __init__(self, members: int, capacity: int, obs_dim: int, act_dim: int) -> None:
         self.members, self.capacity = members, capacity
@@ -35,6 +39,7 @@ class ReplayBuffer:
         self.rewards = np.zeros((members, capacity), dtype=np.float32)
         self.next_observations = np.zeros((members, capacity, obs_dim), dtype=np.float32)
         self.terminated = np.zeros((members, capacity), dtype=np.float32)
+        self.learned = np.zeros((members, capacity), dtype=np.float32)
         self.position = 0  # members add in lockstep, one transition each per env step
         self.size = 0
         # Torch views of the same memory with members and slots flattened: one gather per field.
@@ -42,6 +47,7 @@ class ReplayBuffer:
             name: torch.from_numpy(getattr(self, name)).flatten(0, 1) for name in FIELDS
         }
         self._member_offsets = torch.arange(members)[:, None] * capacity
+        self._learned_table = torch.from_numpy(self.learned).flatten()
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
             next_obs: np.ndarray, terminated: np.ndarray) -> None:  # fmt: skip
@@ -75,6 +81,26 @@ class ReplayBuffer:
             return picked.to(device, non_blocking=True)
 
         return Batch(*(take(name) for name in FIELDS))
+
+    def rows(self, start: int, stop: int) -> Batch:
+        """Slots [start, stop) of every member, as views of the buffer's memory."""
+        return Batch(*(torch.from_numpy(getattr(self, name)[:, start:stop]) for name in FIELDS))
+
+    def relabel(self, reward_fn, start: int, stop: int, chunk: int = 65_536) -> None:
+        """``learned`` of slots [start, stop) from ``reward_fn(Batch) -> (members, rows)``, in
+        chunks whose bounds are fixed multiples of ``chunk``: the same slots are computed with
+        the same shapes whenever they are relabelled (bit-for-bit resumes)."""
+        with torch.no_grad():
+            for first in range(start, stop, chunk):
+                last = min(stop, (first // chunk + 1) * chunk)
+                rewards = reward_fn(self.rows(first, last)).detach().reshape(self.members, -1)
+                self.learned[:, first:last] = rewards.to("cpu", torch.float32).numpy()
+
+    def learned_rewards(self, index: torch.Tensor) -> torch.Tensor:
+        """``learned`` at ``index`` (members, batch_size) -> (members, batch_size)."""
+        return self._learned_table.index_select(0, (index + self._member_offsets).flatten()).view(
+            index.shape
+        )
 
     def sample(self, batch_size: int, generators: Sequence[torch.Generator],
                device: torch.device | str = "cpu") -> Batch:  # fmt: skip
