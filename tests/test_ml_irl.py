@@ -30,7 +30,7 @@ def config(**overrides) -> MLIRLConfig:
 
 def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert demos.returns.mean() > -400  # a real expert
-    learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config(deterministic_eval_episodes=1))
     history = []
     learner.learn(8, log=history.append)
     # The learned reward ranks expert states above those of a random policy, for every member.

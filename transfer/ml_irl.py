@@ -91,8 +91,9 @@ class MLIRLConfig:
     """None: undiscounted estimator (the reference code); a gamma: the paper's eq. (7)"""
     obs_indices: tuple[int, ...] | None = None
     """observation entries the reward reads (None: all)"""
-    deterministic_eval_episodes: int = 1
-    """episodes of the deterministic policy per iteration, for the log (0: none)"""
+    deterministic_eval_episodes: int = 0
+    """episodes of the deterministic policy per iteration, for the log (0: none; one episode per
+    member costs a fifth of an iteration's env steps, and the pipelines evaluate on their own)"""
     sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
     """the inner SAC (one random episode first, as in the reference)"""
 
