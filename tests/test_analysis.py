@@ -13,7 +13,7 @@ import pytest
 
 from envs.ant import TORSO_INDICES
 from transfer.analysis.stats import ratio_summary
-from transfer.analysis.table import markdown, run_rows
+from transfer.analysis.table import TableError, group, markdown, run_rows
 from transfer.pipeline import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,8 +37,10 @@ def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_wors
         ratio_summary([0, 1], [1.0], [1.0, 2.0])
 
 
-def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], **ml_irl) -> Path:
-    config = default_config(kind, "quick", seeds=[0, 1, 2])
+def fake_run(
+    folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 1, 2), **ml_irl
+) -> Path:
+    config = default_config(kind, "quick", seeds=list(seeds))
     config.ml_irl = dataclasses.replace(config.ml_irl, **ml_irl)
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps(dataclasses.asdict(config)))
@@ -77,3 +79,16 @@ def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
         assert (
             result.returncode == 2 and message in result.stderr and result.stderr.count("\n") == 1
         )
+
+
+def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> None:
+    per_seed = [fake_run(tmp_path / f"seed{s}", "reward_transfer", {"2_sac_learned_reward": [100.0 * (s + 1)],
+                         "3_sac_true_reward": [400.0]}, seeds=[s]) for s in range(3)]  # fmt: skip
+    other = fake_run(tmp_path / "other", "reward_transfer", {"2_sac_learned_reward": [50.0],
+                     "3_sac_true_reward": [400.0]}, seeds=[0], obs_indices=TORSO_INDICES)  # fmt: skip
+    rows = group([r for folder in (*per_seed, other) for r in run_rows(folder)])
+    assert [r.run for r in rows] == ["seed0 +2", "other"]
+    assert rows[0].summary.seeds == [0, 1, 2] and rows[0].summary.ratio == pytest.approx(0.5)
+    assert rows[0].summary.interval is not None and rows[1].summary.interval is None
+    with pytest.raises(TableError, match="share a seed"):
+        group(run_rows(per_seed[0]) * 2)

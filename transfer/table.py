@@ -2,7 +2,8 @@
 
 ``python -m transfer.table RUN_DIR [RUN_DIR ...]`` prints one markdown row per read-out (SAC on
 the learned reward; the ML-IRL agent and, when run, the retrained SAC of data transfer), naming
-the settings in which each run differs from today's defaults; ``--out`` also writes it to a file
+the settings in which each run differs from today's defaults; runs that differ only in their seeds
+(one run per seed, as sweeps make them) are merged into one row. ``--out`` also writes it to a file
 and ``--json`` writes the rows as JSON. This is how the README's tables are made.
 """
 
@@ -13,7 +14,7 @@ import sys
 from pathlib import Path
 
 from rewards import storage
-from transfer.analysis.table import TableError, markdown, run_rows
+from transfer.analysis.table import TableError, group, markdown, run_rows
 from transfer.cli import ArgumentParser, UsageError, run
 
 
@@ -24,6 +25,8 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
     parser.add_argument("--json", type=Path, default=None, help="write the rows as JSON here")
+    parser.add_argument("--per-run", action="store_true",
+                        help="one row per run folder (default: runs that differ only in their seeds are merged)")  # fmt: skip
     return parser
 
 
@@ -34,6 +37,10 @@ def main(args) -> int:
             rows += run_rows(folder)
         except (TableError, storage.CorruptFileError) as error:
             raise UsageError(str(error)) from None
+    try:
+        rows = rows if args.per_run else group(rows)
+    except TableError as error:
+        raise UsageError(str(error)) from None
     text = markdown(rows)
     print(text)
     if args.out:

@@ -105,6 +105,28 @@ def run_rows(run_dir: Path) -> list[Row]:
     return rows
 
 
+def group(rows: list[Row]) -> list[Row]:
+    """Rows that differ only in their seeds (e.g. one run per seed) merged into one, in order
+    of first appearance; a merged row's run is the first run's name with ``+K`` more."""
+    groups: dict[tuple, list[Row]] = {}
+    for row in rows:
+        groups.setdefault((row.kind, row.budget, row.changes, row.readout), []).append(row)
+    merged = []
+    for members in groups.values():
+        seeds = [s for r in members for s in r.summary.seeds]
+        if len(set(seeds)) != len(seeds):
+            raise TableError(f"runs {', '.join(r.run for r in members)} share a seed and a setting")
+        summary = ratio_summary(seeds, [v for r in members for v in r.summary.method],
+                                [v for r in members for v in r.summary.ground_truth])  # fmt: skip
+        taus = [r.kendall_tau for r in members if r.kendall_tau is not None]
+        commits = sorted({r.commit for r in members if r.commit})
+        name = members[0].run + (f" +{len(members) - 1}" if len(members) > 1 else "")
+        merged.append(dataclasses.replace(members[0], run=name, summary=summary,
+                                          kendall_tau=float(np.mean(taus)) if taus else None,
+                                          commit=",".join(commits) or None))  # fmt: skip
+    return merged
+
+
 def markdown(rows: list[Row]) -> str:
     """One line per row: settings, per-seed ratios, mean ratio with its interval, worst seed."""
     lines = [
