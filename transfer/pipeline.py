@@ -154,6 +154,12 @@ def apply_override(config: Any, dotted: str, value: str) -> None:
         parsed = json.loads(value)
     except json.JSONDecodeError:
         parsed = value
+    if name == "obs_indices" and isinstance(parsed, str):  # a named feature set
+        if parsed != "all" and parsed not in FEATURE_SETS:
+            raise UsageError(
+                f"--set {dotted}={value}: a list of indices, all, or one of {', '.join(sorted(FEATURE_SETS))}"
+            )
+        parsed = FEATURE_SETS.get(parsed)
     current = getattr(target, name)
     if isinstance(current, tuple) and isinstance(parsed, list):
         parsed = tuple(parsed)
@@ -161,7 +167,7 @@ def apply_override(config: Any, dotted: str, value: str) -> None:
         parsed = float(parsed)
     if current is not None and parsed is not None and type(parsed) is not type(current):
         raise UsageError(f"--set {dotted}: expected a {type(current).__name__}, got {value!r}")
-    setattr(target, name, parsed)
+    setattr(target, name, tuple(parsed) if name == "obs_indices" and parsed is not None else parsed)
 
 
 def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
@@ -287,13 +293,6 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         if key in SCHEDULED:
             raise UsageError(f"--set {key}: the schedule decides it; set {SCHEDULED[key]}")
         apply_override(config, key, value)
-    if isinstance(config.ml_irl.obs_indices, list):
-        config.ml_irl.obs_indices = tuple(config.ml_irl.obs_indices)
-    if isinstance(config.ml_irl.obs_indices, str):  # a named feature set
-        if config.ml_irl.obs_indices not in FEATURE_SETS:
-            raise UsageError(f"--set ml_irl.obs_indices={config.ml_irl.obs_indices}: a list of indices or one of "
-                             f"{', '.join(sorted(FEATURE_SETS))}")  # fmt: skip
-        config.ml_irl.obs_indices = FEATURE_SETS[config.ml_irl.obs_indices]
     config.ml_irl.iterations = config.schedule.irl_iterations
     config.ml_irl.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,148 @@
+"""Sweeps on Ray: a grid expands to one run per cell, runs on a Ray cluster, resumes after kill -9."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from transfer.sweep import SweepError, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ray_address(tmp_path_factory):
+    """One Ray head for every test here; the sweeps join it with --address."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    temp = tmp_path_factory.mktemp("ray")
+    ray = [sys.executable, "-m", "ray.scripts.scripts"]
+    subprocess.run([*ray, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
+                    "--disable-usage-stats", f"--temp-dir={temp}"], check=True, capture_output=True)  # fmt: skip
+    yield f"127.0.0.1:{port}"
+    subprocess.run([*ray, "stop", "--force"], capture_output=True)
+
+
+def sweep(*args: str, env: dict, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "transfer.sweep", *args], capture_output=True, text=True, env=env,
+                          cwd=ROOT, **kwargs)  # fmt: skip
+
+
+@pytest.fixture()
+def registry_env(tmp_path):
+    return {**os.environ, "TRANSFER_REWARDS_DIR": str(tmp_path / "registry")}
+
+
+def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
+    spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1],
+                       "set": {"sac.batch_size": 128}, "grid": {"ml_irl.obs_indices": ["all", "torso"]},
+                       "variants": [{"name": "fresh", "set": {"ml_irl.agent_samples": "fresh"}},
+                                    {"name": "plain", "set": {}}]})  # fmt: skip
+    cells = spec.cells()
+    assert len(cells) == 2 * 2 * 2 * 2
+    assert cells[0].name == "reward-fresh_obs_indices=all-seed0"
+    assert cells[0].overrides == {
+        "sac.batch_size": 128,
+        "ml_irl.agent_samples": "fresh",
+        "ml_irl.obs_indices": "all",
+    }
+    command = cells[0].command(Path("/tmp/x"), "smoke")
+    assert (
+        command[1:4] == ["-m", "transfer.reward", "--seeds"] and "ml_irl.obs_indices=all" in command
+    )
+    for bad, message in (({"grid": {"ml_irl.nope": [1]}}, "no setting 'nope'"),
+                         ({"set": {"ml_irl.obs_indices": "legs"}}, "one of no_contacts, torso"),
+                         ({"experiments": ["both"]}, "experiments must be some of"),
+                         ({"set": {"ml_irl.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
+        with pytest.raises(SweepError, match=message):
+            parse_spec(bad)
+
+
+def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
+    tmp_path, ray_address, registry_env
+) -> None:
+    result = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
+                   "ml_irl.obs_indices=all,torso", "--out", str(tmp_path / "sweep"), "--address", ray_address,
+                   "--no-progress", env=registry_env, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    folder = tmp_path / "sweep"
+    cells = json.loads((folder / "sweep.json").read_text())["cells"]
+    assert [c["name"] for c in cells] == [
+        "data-obs_indices=all-seed0",
+        "data-obs_indices=torso-seed0",
+    ]
+    for cell in cells:
+        assert (folder / "cells" / cell["name"] / "results.json").is_file()
+    report = (folder / "report.md").read_text()
+    assert "`defaults`" in report and "`ml_irl.obs_indices=[0,1,2,3,4,13,14,15,16,17,18]`" in report
+    assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
+    status = sweep("status", str(folder), env=registry_env)
+    assert (
+        status.stdout.startswith("2 done, 0 running")
+        and "2_sac_true_reward step 1000" in status.stdout
+    )
+    # The rewards went to the registry this shell names, although the Ray workers were started elsewhere.
+    assert (tmp_path / "registry" / "data_transfer-DisabledAnt-v0-seed0").is_dir()
+    again = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
+                  "ml_irl.obs_indices=all,torso", "--out", str(folder), "--address", ray_address,
+                  "--no-progress", env=registry_env, timeout=120)  # fmt: skip
+    assert again.returncode == 0 and "2 of 2 runs finished" in again.stdout  # nothing run twice
+    other = sweep("run", "--experiments", "reward", "--out", str(folder), env=registry_env)
+    assert other.returncode == 2 and "holds another sweep" in other.stderr
+
+
+def test_killed_sweep_resumes_its_runs_from_their_checkpoints(
+    tmp_path, ray_address, registry_env
+) -> None:
+    folder = tmp_path / "sweep"
+    args = [sys.executable, "-m", "transfer.sweep", "run", "--experiments", "reward", "--budget", "smoke",
+            "--seeds", "0", "--out", str(folder), "--address", ray_address, "--no-progress"]  # fmt: skip
+    driver = subprocess.Popen(
+        args, env=registry_env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    cell = folder / "cells" / "reward-defaults-seed0"
+    deadline = time.time() + 300
+    while (
+        time.time() < deadline and not (cell / "stages" / "1_ml_irl_source" / "done.json").exists()
+    ):
+        time.sleep(0.2)
+    os.kill(driver.pid, signal.SIGKILL)
+    driver.wait()
+    deadline = time.time() + 60  # the run dies with its Ray worker
+    while (
+        time.time() < deadline
+        and "running" in sweep("status", str(folder), env=registry_env).stdout
+    ):
+        time.sleep(0.5)
+    assert not (cell / "results.json").exists()
+    resumed = subprocess.run(
+        args, env=registry_env, cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert (cell / "results.json").is_file()
+    commands = json.loads((cell / "commands.json").read_text())
+    assert len(commands) == 2 and "--resume" in commands[1]
+    assert (
+        "1_ml_irl_source: already done"
+        in (folder / "cells" / "reward-defaults-seed0.log").read_text()
+    )
+
+
+def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
+    (tmp_path / "bad.toml").write_text("budget = [")
+    for args, message in ((("run", str(tmp_path / "missing.toml")), "no such sweep spec"),
+                          (("run", str(tmp_path / "bad.toml")), "not TOML"),
+                          (("run", "--grid", "ml_irl.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
+                          (("status", str(tmp_path)), "not a sweep folder")):  # fmt: skip
+        result = sweep(*args, env=registry_env)
+        assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
+        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
