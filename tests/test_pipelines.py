@@ -72,7 +72,7 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
 def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     assert DEFAULT_DEMOS.exists()
     result = command("transfer.reward", "--src", "custom_ant", "--dst", "disabled_ant", "--budget", "smoke",
-                     "--out", str(tmp_path / "run"), env=registry_env)  # fmt: skip
+                     "--seeds", "0", "1", "--out", str(tmp_path / "run"), env=registry_env)  # fmt: skip
     assert result.returncode == 0, result.stderr
     results = check_run_folder(
         tmp_path / "run",
@@ -137,7 +137,15 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
 
 def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, registry_env) -> None:
     first = command(
-        "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "run"), env=registry_env
+        "transfer.data",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "1",
+        "--out",
+        str(tmp_path / "run"),
+        env=registry_env,
     )
     assert first.returncode == 0, first.stderr
     results = check_run_folder(
@@ -146,7 +154,15 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     assert results["curves"]["ML-IRL agent"], "the ML-IRL policy is evaluated in the destination"
     # A second run with the same destination, seeds and settings reuses the (deterministic) baseline.
     second = command(
-        "transfer.data", "--budget", "smoke", "--out", str(tmp_path / "again"), env=registry_env
+        "transfer.data",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "1",
+        "--out",
+        str(tmp_path / "again"),
+        env=registry_env,
     )
     assert second.returncode == 0, second.stderr
     assert "reusing the ground-truth baseline" in second.stderr
@@ -231,6 +247,9 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         "--no-progress",
         "--budget",
         "smoke",
+        "--seeds",
+        "0",
+        "1",
         "--set",
         "oracle=true",
         "--out",

@@ -60,6 +60,8 @@ from transfer.sac import SAC, SACConfig
 DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
 
 MODES = ("deterministic", "stochastic")
+#: Seeds that settings are chosen on; the final table runs once on seeds 100-105, never tuned on.
+TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
 
 #: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
 PAPER_TABLE_2 = {"ground_truth": 320.15, "reward_transfer": 187.69, "data_transfer": 221.51}
@@ -218,8 +220,9 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         "--seeds",
         type=int,
         nargs="+",
-        default=[0, 1],
-        help="seeds, trained together as one population",
+        default=list(TUNING_SEEDS),
+        help="seeds, trained together as one population (the six tuning seeds by default; "
+        "the final table's held-out seeds are 100-105)",
     )
     parser.add_argument(
         "--budget",

@@ -131,12 +131,12 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     experiments = document.get("experiments", ["reward"])
     if not experiments or set(experiments) - set(EXPERIMENTS):
         raise SweepError(f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}")
-    from transfer.pipeline import BUDGETS
+    from transfer.pipeline import BUDGETS, TUNING_SEEDS
 
     budget = document.get("budget", "quick")
     if budget not in BUDGETS:
         raise SweepError(f"budget must be one of {sorted(BUDGETS)}, got {budget!r}")
-    seeds = document.get("seeds", [0, 1, 2, 3, 4, 5])
+    seeds = document.get("seeds", list(TUNING_SEEDS))
     if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) for s in seeds):
         raise SweepError(f"seeds must be distinct integers, got {seeds}")
     grid = document.get("grid", {})
