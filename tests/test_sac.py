@@ -186,10 +186,16 @@ def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:
     assert policy(obs).shape == (5, 1)
 
 
-@pytest.mark.parametrize(("members", "given_rewards"), [(1, False), (2, True)])
-def test_native_update_equals_the_torch_one(members: int, given_rewards: bool) -> None:
+@pytest.mark.parametrize(
+    ("members", "given_rewards", "threads"), [(1, False, 1), (2, True, 1), (3, False, 2)]
+)
+def test_native_update_equals_the_torch_one(
+    members: int, given_rewards: bool, threads: int
+) -> None:
     """One update from the same state by the C++ kernel and by torch ops: gradients, Adam
-    moments, parameters, targets and losses agree to rounding."""
+    moments, parameters, targets and losses agree to rounding; with two threads the kernel
+    computes the members on parallel threads."""
+    torch.set_num_threads(threads)
     agent = SAC("Pendulum-v1", list(range(members)), small_config(learning_starts=0, compile=True))
     agent.learn(100)
     assert agent._step == agent._native_step, "the C++ kernel fell back to eager"
@@ -210,6 +216,21 @@ def test_native_update_equals_the_torch_one(members: int, given_rewards: bool) -
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
     for key, value in eager_metrics.items():
         torch.testing.assert_close(native_metrics[key], value, rtol=1e-4, atol=1e-5)
+    torch.set_num_threads(1)
+
+
+def test_the_kernel_refuses_inputs_it_would_misread() -> None:
+    agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True)).learn(100)
+    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent._noise(64)
+    params = agent.params.clone()
+    bad = [(index.int(), None, noise, "index must be"), (index[:, :32], None, noise, "index must be"),
+           (index + agent.buffer.size, None, noise, "outside the 100 stored"), (index, None, noise.double(), "noise"),
+           (index, torch.zeros(2, 64, dtype=torch.float64), noise, "rewards"),
+           (index, torch.zeros(2, 32), noise, "rewards")]  # fmt: skip
+    for args in bad:
+        with pytest.raises(ValueError, match=args[-1]):
+            agent._native_step(args[0], None, args[1], args[2])
+    torch.testing.assert_close(agent.params, params, rtol=0, atol=0)  # nothing was written
 
 
 def refuse_to_load(path: str) -> None:

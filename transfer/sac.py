@@ -245,6 +245,7 @@ class SAC:
                 return self._step(index, batch, rewards, noise)
         kernel, dims, reals, arrays = self._native_call
         rewards = None if rewards is None else rewards.contiguous()
+        self._check_kernel_inputs(index, rewards, noise)
         metrics = torch.empty(5, self.n)
         arrays[0], arrays[6] = index.data_ptr(), None if rewards is None else rewards.data_ptr()
         arrays[7], arrays[11] = noise.data_ptr(), metrics.data_ptr()
@@ -252,6 +253,31 @@ class SAC:
         kernel(dims.ctypes.data, reals.ctypes.data, arrays)
         names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy")
         return dict(zip(names, metrics, strict=True))
+
+    def _check_kernel_inputs(
+        self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor
+    ) -> None:
+        """The kernel trusts its pointers: refuse what it would read out of bounds or misread."""
+        n, batch = self.n, self.config.batch_size
+        expected = (
+            (index, torch.int64, (n, batch), "index"),
+            (noise, torch.float32, (2, n, batch, self.act_dim), "noise"),
+        )
+        if rewards is not None:
+            expected += ((rewards, torch.float32, (n, batch), "rewards"),)
+        for tensor, dtype, shape, name in expected:
+            if (
+                tensor.dtype != dtype
+                or tuple(tensor.shape) != shape
+                or not tensor.is_contiguous()
+                or tensor.is_cuda
+            ):
+                raise ValueError(f"SAC kernel: {name} must be a contiguous CPU {dtype} tensor of shape {shape}, "
+                                 f"got {tensor.dtype} {tuple(tensor.shape)}")  # fmt: skip
+        if int(index.min()) < 0 or int(index.max()) >= self.buffer.size:
+            raise ValueError(
+                f"SAC kernel: minibatch slots outside the {self.buffer.size} stored transitions"
+            )
 
     def _bind_native_kernel(self) -> tuple[Callable, np.ndarray, np.ndarray, ctypes.Array]:
         """Load the kernel and fill in its arguments that stay put between updates (sizes,
