@@ -106,8 +106,10 @@ def pipeline(members: int) -> dict[str, float]:
     second and third iterations of ``MLIRL.step`` (SAC phase, reward gradient, metrics), plus
     one evaluation (5 episodes per member and policy mode) and one checkpoint with its replay
     buffer, each amortized over the 10 iterations between two of them."""
+    from transfer.experiments.config import BUDGETS, DEFAULT_DEMOS
+    from transfer.experiments.folders import load_demos
+    from transfer.experiments.stages import evaluate_members
     from transfer.ml_irl import MLIRL
-    from transfer.pipeline import BUDGETS, DEFAULT_DEMOS, evaluate_members, load_demos
 
     budget = BUDGETS["quick"]
     learner = MLIRL("disabled_ant", load_demos(str(DEFAULT_DEMOS), 1), list(range(members)))

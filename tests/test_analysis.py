@@ -14,7 +14,7 @@ import pytest
 from envs.ant import TORSO_INDICES
 from transfer.analysis.stats import ratio_summary
 from transfer.analysis.table import TableError, group, markdown, run_rows
-from transfer.pipeline import default_config
+from transfer.experiments.config import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ import torch
 
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
-from transfer.pipeline import DEFAULT_DEMOS
+from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.recording.mcap_files import read_demonstrations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -186,8 +186,9 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
 def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     tmp_path, registry_env, monkeypatch
 ) -> None:
-    from transfer import data, pipeline
+    from transfer import data
     from transfer.cli import run
+    from transfer.experiments import stages
     from transfer.sac import SAC
 
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
@@ -202,26 +203,18 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
 
     monkeypatch.setattr(SAC, "learn", spy)
     episodes = []  # per evaluation point: the learning curve's points are cheaper than the final one
-    evaluate_members = pipeline.evaluate_members
+    evaluate_members = stages.evaluate_members
 
     def counting(agent, env, n, seed):
         episodes.append(n)
         return evaluate_members(agent, env, n, seed)
 
-    monkeypatch.setattr(pipeline, "evaluate_members", counting)
-    argv = [
-        "--budget",
-        "smoke",
-        "--set",
-        "retrain=true",
-        "--out",
-        str(tmp_path / "run"),
-        "--no-progress",
-    ]
+    monkeypatch.setattr(stages, "evaluate_members", counting)
+    argv = ["--budget", "smoke", "--seeds", "0", "1", "--set", "retrain=true", "--out", str(tmp_path / "run"),
+            "--no-progress"]  # fmt: skip
     assert run(data.main, data.build_parser(), argv) == 0
-    assert (
-        episodes == [1, 2] * 3
-    )  # ML-IRL agent, ground truth, retrained SAC: curve point, then final
+    # ML-IRL agent, ground truth, retrained SAC: a learning-curve point, then the final one
+    assert episodes == [1, 2] * 3
     results = check_run_folder(tmp_path / "run", "data_transfer",
                                ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"])  # fmt: skip
     assert list(results["results"]) == ["ML-IRL agent", "SAC retrained on the learned reward"]
@@ -287,7 +280,8 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
 
 def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
     from transfer import data
-    from transfer.pipeline import config_from_json, resolve
+    from transfer.experiments.cli import resolve
+    from transfer.experiments.config import config_from_json
 
     args = data.build_parser().parse_args(["--set", "schedule.irl_iterations=7", "--set", "schedule.sac_steps=900",
                                            "--out", str(tmp_path / "run")])  # fmt: skip
@@ -302,7 +296,7 @@ def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
     tmp_path, registry_env
 ) -> None:
     from transfer import reward
-    from transfer.pipeline import resolve
+    from transfer.experiments.cli import resolve
 
     for seed in (1, 2):
         Registry().save("ant_reward", RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8), seed=seed),
@@ -400,3 +394,23 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     assert again.returncode == 2 and "was started with --demo-episodes 1" in again.stderr, (
         again.stderr
     )
+
+
+def test_a_population_trains_each_member_on_its_own_standardized_reward() -> None:
+    from dataclasses import replace
+
+    from transfer.common.buffers import Batch
+    from transfer.experiments.config import ExperimentError
+    from transfer.experiments.stages import batched_reward_fn
+
+    spec = RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16,))
+    nets = [
+        RewardNet(replace(spec, out_shift=0.5 * k, out_scale=1.0 + k), seed=k) for k in range(3)
+    ]
+    obs = torch.randn(3, 7, 111)
+    batch = Batch(obs, torch.zeros(3, 7, 8), torch.zeros(3, 7), obs, torch.zeros(3, 7))
+    rewards = batched_reward_fn(nets)(batch)
+    for member, net in enumerate(nets):
+        torch.testing.assert_close(rewards[member], net(obs[member]).detach())
+    with pytest.raises(ExperimentError, match="share inputs, layers"):
+        batched_reward_fn([nets[0], RewardNet(replace(spec, hidden=(8,)))])

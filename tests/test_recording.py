@@ -17,7 +17,8 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
-from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.experiments.folders import load_demos
 from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
 from transfer.rollouts import collect
 

@@ -35,12 +35,15 @@ def env_name(value: str) -> str:
 
 
 def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse, call ``main(args)``, and turn ``UsageError`` into a one-line exit 2."""
+    """Parse, call ``main(args)``, and turn ``UsageError`` and the experiments' library errors
+    into a one-line exit 2."""
     args = parser.parse_args(argv)
     args.prog = parser.prog
+    from transfer.experiments.config import ExperimentError  # library errors of the experiments
+
     try:
         return main(args) or 0
-    except UsageError as error:
+    except (UsageError, ExperimentError) as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

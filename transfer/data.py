@@ -15,17 +15,10 @@ import sys
 
 from transfer.analysis.table import READOUTS
 from transfer.cli import ArgumentParser, run
-from transfer.pipeline import (
-    Run,
-    add_common_arguments,
-    ground_truth,
-    load_demos,
-    load_rewards,
-    ml_irl_stage,
-    resolve,
-    train_and_evaluate,
-    write_report,
-)
+from transfer.experiments.cli import add_common_arguments, resolve
+from transfer.experiments.folders import Run, load_demos
+from transfer.experiments.report import write_report
+from transfer.experiments.stages import ground_truth, load_rewards, ml_irl_stage, train_and_evaluate
 
 
 def build_parser() -> ArgumentParser:

@@ -22,7 +22,8 @@ from envs.ant import state_reward
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer.cli import ArgumentParser, UsageError, run
-from transfer.pipeline import DEFAULT_DEMOS, load_demos
+from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.experiments.folders import load_demos
 from transfer.recording.heatmaps import (
     APP_ID,
     DEFAULT_PAIRS,

@@ -26,8 +26,9 @@ from transfer.agreement import score, step_correlation
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
+from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.experiments.folders import load_demos
 from transfer.ml_irl import MLIRL, MLIRLConfig
-from transfer.pipeline import DEFAULT_DEMOS, load_demos
 from transfer.rollouts import Demonstrations
 
 

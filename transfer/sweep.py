@@ -131,7 +131,7 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     experiments = document.get("experiments", ["reward"])
     if not experiments or set(experiments) - set(EXPERIMENTS):
         raise SweepError(f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}")
-    from transfer.pipeline import BUDGETS, TUNING_SEEDS
+    from transfer.experiments.config import BUDGETS, TUNING_SEEDS
 
     budget = document.get("budget", "quick")
     if budget not in BUDGETS:
@@ -154,7 +154,7 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
 
 def check_overrides(overrides: dict[str, Any], budget: str) -> None:
     """Apply the settings to a default config, as the pipelines will, so that a typo fails now."""
-    from transfer.pipeline import SCHEDULED, apply_override, default_config
+    from transfer.experiments.config import SCHEDULED, ConfigError, apply_override, default_config
 
     config = default_config("reward_transfer", budget)
     for key, value in overrides.items():
@@ -162,7 +162,7 @@ def check_overrides(overrides: dict[str, Any], budget: str) -> None:
             raise SweepError(f"setting {key}: the schedule decides it; set {SCHEDULED[key]}")
         try:
             apply_override(config, key, encode(value))
-        except UsageError as error:
+        except ConfigError as error:
             raise SweepError(str(error).replace("--set ", "setting ")) from None
 
 

@@ -59,7 +59,7 @@ def _flatten(document: Any, prefix: str = "") -> dict[str, Any]:
 
 def changes(config: dict[str, Any]) -> str:
     """The run's settings that differ from today's defaults for its kind and budget."""
-    from transfer.pipeline import default_config
+    from transfer.experiments.config import default_config
 
     default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"])))
     ours = _flatten(config)

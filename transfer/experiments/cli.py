@@ -1,0 +1,135 @@
+"""The command-line arguments the two transfer commands share, and the run they resolve to."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+import envs
+from rewards import storage
+from rewards.registry import Registry, RegistryError
+from transfer.cli import ArgumentParser, UsageError, env_name
+from transfer.experiments.config import (
+    BUDGETS,
+    DEFAULT_DEMOS,
+    SCHEDULED,
+    TUNING_SEEDS,
+    ConfigError,
+    PipelineConfig,
+    apply_override,
+    config_from_json,
+    default_config,
+)
+from transfer.experiments.folders import load_demos
+
+
+def add_common_arguments(parser: ArgumentParser) -> None:
+    parser.add_argument(
+        "--src",
+        type=env_name,
+        default="custom_ant",
+        help="source environment (where the demonstrations come from)",
+    )
+    parser.add_argument(
+        "--dst",
+        type=env_name,
+        default="disabled_ant",
+        help="destination environment (scored with its true reward)",
+    )
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=list(TUNING_SEEDS),
+        help="seeds, trained together as one population (the six tuning seeds by default; "
+        "the final table's held-out seeds are 100-105)",
+    )
+    parser.add_argument(
+        "--budget",
+        choices=sorted(BUDGETS),
+        default="quick",
+        help="smoke: < 3 min; quick: about an hour; paper: the reference's",
+    )
+    parser.add_argument(
+        "--demos",
+        type=Path,
+        default=DEFAULT_DEMOS,
+        help="expert demonstrations (default: the shipped Custom-Ant expert)",
+    )
+    parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=1,
+        help="expert trajectories the learner sees: the first K episodes of --demos "
+        "(default 1, as the paper's Tables 1 and 2)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="run folder (default: runs/KIND-SRC-DST-BUDGET)"
+    )
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="continue a run from its folder",
+    )
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override any setting, e.g. ml_irl.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")  # fmt: skip
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
+    """The run's configuration and folder, from the command line or from ``--resume``."""
+    if args.resume is not None:
+        # Resolved: baselines/ lies beside the run folder, wherever it was named from.
+        run_dir = args.resume.resolve()
+        if not (run_dir / "config.json").exists():
+            raise UsageError(f"--resume {run_dir}: not a run folder (no config.json)")
+        config = config_from_json(storage.read_json(run_dir / "config.json"))
+        if config.kind != kind:
+            raise UsageError(f"--resume {run_dir}: that is a {config.kind} run")
+        return config, run_dir
+    if kind == "data_transfer" and envs.resolve_env_id(args.src) == envs.resolve_env_id(args.dst):
+        raise UsageError("data transfer needs different --src and --dst")
+    run_dir = (
+        args.out or Path("runs") / f"{kind.replace('_', '-')}-{args.src}-{args.dst}-{args.budget}"
+    ).resolve()
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise UsageError(
+            f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
+        )
+    if not getattr(args, "reward", None):
+        if not Path(args.demos).exists():
+            raise UsageError(f"--demos {args.demos}: no such file")
+        load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
+    config = default_config(kind, args.budget, src=args.src, dst=args.dst, seeds=list(args.seeds),
+                            demos=str(args.demos), demo_episodes=args.demo_episodes,
+                            reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
+                            threads=args.threads)  # fmt: skip
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set {item}: use KEY=VALUE")
+        if key in SCHEDULED:
+            raise UsageError(f"--set {key}: the schedule decides it; set {SCHEDULED[key]}")
+        try:
+            apply_override(config, key, value)
+        except ConfigError as error:
+            raise UsageError(str(error)) from None
+    config.ml_irl.iterations = config.schedule.irl_iterations
+    config.ml_irl.sac_steps = config.schedule.sac_steps
+    run_dir.mkdir(parents=True, exist_ok=True)
+    storage.atomic_write_json(run_dir / "config.json", asdict(config))
+    return config, run_dir
+
+
+def reward_versions(refs: list[str]) -> list[str]:
+    """Registry references pinned to the versions they name now (``NAME`` -> ``NAME@3``), so that
+    a resume or a later rescoring uses the rewards the run started with."""
+    try:
+        return [Registry().load(ref).ref for ref in refs]
+    except RegistryError as error:
+        raise UsageError(str(error)) from None

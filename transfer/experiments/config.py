@@ -1,0 +1,172 @@
+"""What a transfer run depends on: budgets, the resolved configuration, ``--set`` overrides.
+
+The configuration is saved to ``config.json`` and read back by ``--resume``; a setting is named by
+its dotted path in the nested dataclasses (``ml_irl.reward_lr``, ``sac.batch_size``,
+``schedule.eval_episodes``), and ``apply_override`` is the one way every command sets one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import assets
+from envs.ant import FEATURE_SETS
+from transfer.ml_irl import MLIRLConfig
+from transfer.sac import SACConfig
+
+
+class ExperimentError(ValueError):
+    """Input an experiment cannot run with: demonstrations, rewards or settings that do not fit.
+    The command line turns it into a one-line error (exit code 2)."""
+
+
+class ConfigError(ExperimentError):
+    """A setting that does not exist or a value of the wrong type."""
+
+
+DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
+
+MODES = ("deterministic", "stochastic")
+#: Seeds that settings are chosen on; the final table runs once on seeds 100-105, never tuned on.
+TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
+
+#: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
+PAPER_TABLE_2 = {"ground_truth": 320.15, "reward_transfer": 187.69, "data_transfer": 221.51}
+
+
+@dataclass
+class Budget:
+    """How much work each stage gets (per seed)."""
+
+    irl_iterations: int
+    """ML-IRL iterations"""
+    sac_steps: int
+    """env steps per ML-IRL iteration"""
+    transfer_steps: int
+    """SAC's env steps in the destination (reward transfer, data transfer's retrained read-out,
+    the ground truth)"""
+    eval_every: int
+    """env steps between evaluations of the destination SAC"""
+    eval_episodes: int
+    """episodes per policy in the final evaluation, the one results are read from"""
+    curve_episodes: int
+    """episodes per policy in the evaluations before it (the learning curve): they cost as many
+    env steps as training itself when as many as the final one's"""
+    irl_eval_every: int
+    """ML-IRL iterations between evaluations in the destination (data transfer)"""
+    irl_checkpoint_every: int
+    """ML-IRL iterations between checkpoints (replay buffers included)"""
+    irl_record_every: int = 50
+    """ML-IRL iterations between MCAP recordings of an agent episode"""
+
+
+BUDGETS = {
+    # End to end in well under 3 minutes on 2 cores: used by the tests.
+    "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2,
+                    curve_episodes=1, irl_eval_every=1, irl_checkpoint_every=1, irl_record_every=1),
+    # A fifth of the paper's ML-IRL iterations, 150k destination steps.
+    "quick": Budget(irl_iterations=100, sac_steps=2_500, transfer_steps=150_000, eval_every=15_000, eval_episodes=20,
+                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=50),
+    # The reference configuration: 500 iterations of 2,500 steps, 250k destination steps.
+    "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=10_000, eval_episodes=20,
+                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=100),
+}  # fmt: skip
+
+
+# ML-IRL settings that come from the schedule, and the schedule setting to change instead.
+SCHEDULED = {
+    "ml_irl.iterations": "schedule.irl_iterations",
+    "ml_irl.sac_steps": "schedule.sac_steps",
+}
+
+
+@dataclass
+class PipelineConfig:
+    """Everything a transfer run depends on; saved to ``config.json``."""
+
+    kind: str  # "reward_transfer" or "data_transfer"
+    src: str
+    dst: str
+    seeds: list[int]
+    budget: str
+    schedule: Budget
+    demos: str
+    # The expert dataset: the first K episodes of ``demos`` (None: all).
+    demo_episodes: int | None = 1
+    reward: list[str] | None = None  # existing registry reward instead of stage 1 (reward transfer)
+    ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
+    sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
+    threads: int = 1
+    oracle: bool = False
+    """reward transfer: also train a SAC in the destination on each seed's oracle-selected
+    reward (the iteration with the best true return, as the reference code picked it): a
+    labelled read-out that uses the true reward, never the headline"""
+    retrain: bool = False
+    """data transfer: also train a fresh SAC in the destination on the final learned rewards, a
+    second read-out beside ML-IRL's own agent (the paper's number is the agent's)"""
+
+
+def apply_override(config: Any, dotted: str, value: str) -> None:
+    """Set ``a.b.c=value`` on nested dataclasses, parsing ``value`` as JSON when it is JSON."""
+    *path, name = dotted.split(".")
+    target = config
+    for part in path:
+        if not dataclasses.is_dataclass(target) or not hasattr(target, part):
+            raise ConfigError(f"--set {dotted}: no setting {part!r}")
+        target = getattr(target, part)
+    if not dataclasses.is_dataclass(target) or name not in {
+        f.name for f in dataclasses.fields(target)
+    }:
+        raise ConfigError(f"--set {dotted}: no setting {name!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    if name == "obs_indices" and isinstance(parsed, str):  # a named feature set
+        if parsed != "all" and parsed not in FEATURE_SETS:
+            raise ConfigError(
+                f"--set {dotted}={value}: a list of indices, all, or one of {', '.join(sorted(FEATURE_SETS))}"
+            )
+        parsed = FEATURE_SETS.get(parsed)
+    current = getattr(target, name)
+    if isinstance(current, tuple) and isinstance(parsed, list):
+        parsed = tuple(parsed)
+    if isinstance(current, float) and isinstance(parsed, int) and not isinstance(parsed, bool):
+        parsed = float(parsed)
+    if current is not None and parsed is not None and type(parsed) is not type(current):
+        raise ConfigError(f"--set {dotted}: expected a {type(current).__name__}, got {value!r}")
+    setattr(target, name, tuple(parsed) if name == "obs_indices" and parsed is not None else parsed)
+
+
+def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
+    """The configuration a run of ``kind`` at ``budget`` gets without any ``--set``."""
+    fields = {
+        "src": "custom_ant",
+        "dst": "disabled_ant",
+        "seeds": [0, 1],
+        "demos": str(DEFAULT_DEMOS),
+        **fields,
+    }
+    config = PipelineConfig(
+        kind=kind, budget=budget, schedule=dataclasses.replace(BUDGETS[budget]), **fields
+    )
+    if budget == "smoke":
+        config.ml_irl.agent_episodes = 1
+        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+        config.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+    config.ml_irl.iterations = config.schedule.irl_iterations
+    config.ml_irl.sac_steps = config.schedule.sac_steps
+    return config
+
+
+def config_from_json(document: dict[str, Any]) -> PipelineConfig:
+    ml = document["ml_irl"]
+    ml_config = MLIRLConfig(**{**ml, "sac": SACConfig(**{**ml["sac"], "hidden": tuple(ml["sac"]["hidden"])}),
+                               "reward_hidden": tuple(ml["reward_hidden"]),
+                               "obs_indices": tuple(ml["obs_indices"]) if ml["obs_indices"] is not None else None})  # fmt: skip
+    document = {"demo_episodes": None, **document}  # runs from before the setting used them all
+    return PipelineConfig(**{**document, "schedule": Budget(**document["schedule"]), "ml_irl": ml_config,
+                             "sac": SACConfig(**{**document["sac"], "hidden": tuple(document["sac"]["hidden"])})})  # fmt: skip

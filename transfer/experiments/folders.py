@@ -1,0 +1,74 @@
+"""Run folders: stage bookkeeping, the metrics log, the commands that worked on a run.
+
+A run folder holds ``config.json`` (the resolved configuration), ``commands.json`` (the command
+that started it, then each that resumed it), ``metrics.jsonl``,
+``stages/*`` (checkpoints, the final policies in ``policies/`` and one ``done.json`` per finished
+stage), ``rewards.json`` (registry references of the learned rewards), ``results.json``,
+``report.md``, ``agreement.json`` (``transfer.agreement``) and ``curves.png``. Every
+stage checkpoints as it goes and is skipped once done, so ``--resume RUN_DIR`` continues a run
+killed at any moment without redoing finished work.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rewards import storage
+from transfer.common.metrics import write_jsonl
+from transfer.experiments.config import ExperimentError, PipelineConfig
+from transfer.recording.mcap_files import McapFormatError, read_demonstrations
+from transfer.rollouts import Demonstrations
+
+
+def load_demos(path: str, episodes: int | None = None) -> Demonstrations:
+    """Demonstrations from a safetensors file (``transfer.expert``) or an MCAP recording; only
+    the first ``episodes`` of them when given."""
+    try:
+        if Path(path).suffix == ".mcap":
+            demos = read_demonstrations(Path(path))
+        else:
+            demos = Demonstrations.load(Path(path))
+        return demos if episodes is None else demos.first(episodes)
+    except (storage.CorruptFileError, McapFormatError, ValueError) as error:
+        raise ExperimentError(f"--demos {path}: {error}") from None
+
+
+class Run:
+    """A run folder: stage bookkeeping, metrics log, progress."""
+
+    def __init__(self, config: PipelineConfig, run_dir: Path, progress: bool, prog: str) -> None:
+        self.config, self.dir, self.progress = config, run_dir, progress
+        # Every command that worked on the run, the one that started it first.
+        commands = run_dir / "commands.json"
+        self.commands = [*(storage.read_json(commands) if commands.exists() else []),
+                         shlex.join([*prog.split(), *sys.argv[1:]])]  # fmt: skip
+        storage.atomic_write_json(commands, self.commands)
+        self.log = write_jsonl(run_dir / "metrics.jsonl")
+        self.started = time.time()
+        wall = run_dir / "wall_time.json"
+        self.previous_wall_time = storage.read_json(wall)["seconds"] if wall.exists() else 0.0
+
+    def wall_time(self) -> float:
+        """Seconds of work on this run, over every process that worked on it."""
+        total = self.previous_wall_time + time.time() - self.started
+        storage.atomic_write_json(self.dir / "wall_time.json", {"seconds": total})
+        return total
+
+    def stage_dir(self, name: str) -> Path:
+        return self.dir / "stages" / name
+
+    def done(self, name: str) -> dict[str, Any] | None:
+        path = self.stage_dir(name) / "done.json"
+        return storage.read_json(path) if path.exists() else None
+
+    def finish(self, name: str, result: dict[str, Any]) -> dict[str, Any]:
+        storage.atomic_write_json(self.stage_dir(name) / "done.json", result)
+        self.wall_time()
+        return result
+
+    def say(self, message: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)

@@ -1,0 +1,144 @@
+"""A run's results: results.json, report.md (ratios with intervals, per seed, agreement), curves."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import envs
+from envs.ant import FEATURE_SETS, OBSERVATION_NAMES, TORSO_INDICES, TORSO_TEXT
+from rewards import storage
+from rewards.registry import project_commit
+from transfer import __version__
+from transfer.agreement import markdown as agreement_markdown
+from transfer.agreement import run_agreement
+from transfer.analysis.stats import ratio_summary
+from transfer.experiments.config import MODES, PAPER_TABLE_2
+from transfer.experiments.folders import Run
+
+
+def write_report(
+    run: Run,
+    method: str,
+    readouts: dict[str, dict[str, Any]],
+    baseline: dict[str, Any],
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """results.json, report.md (a Table-2-style table with a bootstrap interval over seeds, the
+    per-seed values and the reward agreement of ``transfer.agreement``), agreement.json and
+    curves.png. ``readouts`` maps a label to a stage result; the first is the headline."""
+    cfg = run.config
+    summaries = {label: {mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
+                         for mode in MODES} for label, result in readouts.items()}  # fmt: skip
+    headline = next(iter(readouts))
+    paper_ratio = PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]
+    results = {
+        "kind": cfg.kind, "src": envs.resolve_env_id(cfg.src), "dst": envs.resolve_env_id(cfg.dst), "seeds": cfg.seeds,
+        "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes,
+        "reward_features": reward_features(cfg.ml_irl.obs_indices),
+        "headline": headline,
+        "results": {label: {mode: summary.to_json() for mode, summary in by_mode.items()}
+                    for label, by_mode in summaries.items()},
+        "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"], "ratio": paper_ratio},
+        "curves": {"ground_truth": baseline["curve"], **{label: r["curve"] for label, r in readouts.items()}},
+        "wall_time_s": round(run.wall_time(), 1),
+        "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
+        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "project_commit": project_commit(),
+        "command": run.commands[0],
+        "resumed_with": run.commands[1:],
+        **extra,
+    }  # fmt: skip
+    storage.atomic_write_json(run.dir / "results.json", results)
+    title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
+    best = summaries[headline]["deterministic"]
+    lines = [
+        f"# {title}: {results['src']} -> {results['dst']}",
+        "",
+        f"**{best.ratio:.2f} of the ground truth** ({best.interval_text()}, worst seed {best.worst_seed}: "
+        f"{best.worst:.2f}; {len(cfg.seeds)} seeds, budget `{cfg.budget}`, deterministic policy); the paper "
+        f"reports {paper_ratio:.2f}. The reward reads {results['reward_features']}.",
+        "",
+        f"True return over {cfg.schedule.eval_episodes} episodes of 500 steps per seed at the end of training; mean +- "
+        "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds); 95% interval: paired "
+        "percentile bootstrap over seeds (scipy.stats.bootstrap).",
+        "",
+        "| read-out | policy | return | ground-truth SAC | ratio | 95% CI | worst seed | paper ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for label, by_mode in summaries.items():
+        for mode, row in by_mode.items():
+            interval = f"[{row.interval[0]:.2f}, {row.interval[1]:.2f}]" if row.interval else "n/a"
+            lines.append(f"| {label} | {mode} | {row.method_mean:.1f} +- {row.method_std:.1f} | "
+                         f"{row.ground_truth_mean:.1f} +- {row.ground_truth_std:.1f} | {row.ratio:.2f} | {interval} | "
+                         f"{row.worst:.2f} (seed {row.worst_seed}) | {paper_ratio:.2f} |")  # fmt: skip
+    lines += ["", "Per seed (deterministic policy): true return, and its ratio to the same seed's ground truth.", "",
+              "| seed | ground-truth SAC | " + " | ".join(summaries) + " |", "|---|---|" + "---|" * len(summaries)]  # fmt: skip
+    for i, seed in enumerate(cfg.seeds):
+        cells = [f"{by_mode['deterministic'].method[i]:.1f} ({by_mode['deterministic'].per_seed[i]:.2f})"
+                 for by_mode in summaries.values()]  # fmt: skip
+        lines.append(f"| {seed} | {best.ground_truth[i]:.1f} | " + " | ".join(cells) + " |")
+    resumed = (
+        f" (resumed {len(run.commands) - 1} time(s), last with `{run.commands[-1]}`)"
+        if run.commands[1:]
+        else ""
+    )
+    lines += ["", f"Method: {method}.", f"Command: `{results['command']}`{resumed}", f"Machine: {results['machine']}; wall time "
+              f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
+    if cfg.budget != "paper":
+        lines += ["", f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations): the README's Table 2 says "
+                  "what the `paper` budget gave on held-out seeds, and how well this budget predicts it."]  # fmt: skip
+    agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
+    lines += ["", agreement_markdown(agreement)]
+    (run.dir / "report.md").write_text("\n".join(lines) + "\n")
+    plot_curves(
+        run.dir / "curves.png",
+        title,
+        {label: r["curve"] for label, r in readouts.items()},
+        baseline["curve"],
+    )
+    return results
+
+
+def reward_features(indices: tuple[int, ...] | None) -> str:
+    """What a reward reads, in words: all entries, or the named ones."""
+    if indices is None:
+        return f"all {len(OBSERVATION_NAMES)} observation entries"
+    if list(indices) == list(TORSO_INDICES):
+        return f"the torso's state only ({len(indices)} entries: observation {TORSO_TEXT})"
+    if list(indices) == list(FEATURE_SETS["no_contacts"]):
+        return "the 27 joint-space entries (no contact forces)"
+    return f"{len(indices)} observation entries {list(indices)}"
+
+
+def plot_curves(
+    path: Path, title: str, method_curves: dict[str, list[dict]], baseline_curve: list[dict]
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    curves = [("ground-truth SAC", baseline_curve), *method_curves.items()]
+    for ax, mode in zip(axes, MODES, strict=True):
+        for k, (label, curve) in enumerate(curves):
+            if not curve:
+                continue
+            steps = np.array([p["step"] for p in curve])
+            values = np.array([p[mode] for p in curve])
+            ax.plot(steps, values.mean(1), color=f"C{k}", label=label)
+            ax.fill_between(steps, values.min(1), values.max(1), color=f"C{k}", alpha=0.2)
+        ax.set_title(f"{title}: {mode} policy")
+        ax.set_xlabel("env steps in the destination")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("true return (500 steps)")
+    axes[0].legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

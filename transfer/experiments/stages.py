@@ -1,0 +1,306 @@
+"""The resumable stages of a transfer run: ML-IRL, SAC in the destination, the ground truth.
+
+Each stage checkpoints as it goes (a kill -9 loses at most the work since the last checkpoint),
+is skipped once its ``done.json`` exists, and keeps its final policies in ``policies/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import torch
+
+import envs
+from envs.ant import OBSERVATION_NAMES, state_reward
+from rewards import nets, storage
+from rewards.registry import Registry, RegistryError
+from rewards.wrappers import IncompatibleRewardError, check_compatible
+from transfer import __version__
+from transfer.agreement import save_policies
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.experiments.config import ExperimentError
+from transfer.experiments.folders import Run
+from transfer.ml_irl import MLIRL
+from transfer.recording.heatmaps import (
+    APP_ID,
+    DEFAULT_PAIRS,
+    Slices,
+    blueprint,
+    log_heatmaps,
+    net_reward,
+    save_png,
+)
+from transfer.recording.mcap_files import TrajectoryWriter
+from transfer.rollouts import Demonstrations, evaluate
+from transfer.sac import SAC
+
+
+def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
+    """Deterministic and stochastic true returns of every member (mean over ``episodes``)."""
+    det, sto = [], []
+    for member in range(agent.n):
+        policy = agent.policy(member)
+        rng = np.random.default_rng([seed, member])
+        det.append(float(evaluate(policy, env, episodes, seed=seed).mean()))
+        sto.append(
+            float(
+                evaluate(
+                    lambda o, p=policy, r=rng: p(o, deterministic=False, rng=r),
+                    env,
+                    episodes,
+                    seed=seed,
+                ).mean()
+            )
+        )
+    return {"deterministic": det, "stochastic": sto}
+
+
+def batched_reward_fn(net_list: list[nets.RewardNet]) -> Callable:
+    """A SAC reward_fn where member i of the population is trained on ``net_list[i]``: one
+    batched forward pass, then each member's own output standardization."""
+    base = dataclasses.replace(net_list[0].spec, out_shift=0.0, out_scale=1.0)
+    if any(dataclasses.replace(n.spec, out_shift=0.0, out_scale=1.0) != base for n in net_list):
+        raise ExperimentError("the rewards of one run must share inputs, layers and normalization")
+    weights = [
+        torch.stack([n.weights[i].detach() for n in net_list])
+        for i in range(len(net_list[0].weights))
+    ]
+    biases = [
+        torch.stack([n.biases[i].detach() for n in net_list])[:, None]
+        for i in range(len(net_list[0].biases))
+    ]
+    shift = torch.tensor([[n.spec.out_shift] for n in net_list])
+    scale = torch.tensor([[n.spec.out_scale] for n in net_list])
+
+    def reward_fn(batch):
+        actions = batch.actions if base.inputs == "state_action" else None
+        return (nets.forward(base, weights, biases, batch.observations, actions) - shift) / scale
+
+    return reward_fn
+
+
+def recorded_reward(net: nets.RewardNet) -> Callable[[np.ndarray, np.ndarray], float]:
+    """The learned r(s) or r(s, a) of one step as a float, for recordings (no autograd)."""
+    with_action = net.spec.inputs == "state_action"
+
+    def reward(obs: np.ndarray, action: np.ndarray) -> float:
+        actions = torch.as_tensor(action, dtype=torch.float32) if with_action else None
+        with torch.no_grad():
+            return float(net(torch.as_tensor(obs, dtype=torch.float32), actions))
+
+    return reward
+
+
+def train_and_evaluate(
+    run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
+) -> dict[str, Any]:
+    """SAC from scratch in ``env`` on learned rewards (member i on ``rewards[i]``) or, when None,
+    on the true reward; evaluated on the true reward every ``eval_every`` steps, resumable at each
+    evaluation point; member 0's last deterministic episode is recorded to ``final-episode.mcap``."""
+    reward_fn = batched_reward_fn(rewards) if rewards else None
+    if (result := run.done(stage)) is not None:
+        run.say(f"{stage}: already done")
+        return result
+    cfg, schedule = run.config, run.config.schedule
+    folder = run.stage_dir(stage)
+    if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
+        agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
+        run.say(f"{stage}: resuming at step {agent.steps}")
+    else:
+        agent, curve = SAC(env, cfg.seeds, cfg.sac), []
+    while agent.steps < schedule.transfer_steps:
+        agent.learn(min(schedule.eval_every, schedule.transfer_steps - agent.steps), reward_fn=reward_fn,
+                    progress=run.progress, log=lambda r: run.log({"stage": stage, **r}))  # fmt: skip
+        final = agent.steps >= schedule.transfer_steps
+        episodes = schedule.eval_episodes if final else schedule.curve_episodes
+        point = {"step": agent.steps, **evaluate_members(agent, env, episodes, seed=1_000_000)}
+        curve.append(point)
+        run.log({"stage": stage, "event": "evaluation", **point})
+
+        def write(checkpoint: Path, curve=curve) -> None:
+            agent.save(checkpoint / "sac")  # buffer included: an exact resume
+            storage.atomic_write_json(checkpoint / "curve.json", curve)
+
+        write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write)
+        run.say(f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
+                f"sto {np.mean(point['stochastic']):.1f}")  # fmt: skip
+    net = rewards[0] if rewards else None
+    with TrajectoryWriter(folder / "final-episode.mcap", agent.env_id, seed=cfg.seeds[0], policy=f"{stage} (deterministic)",
+                          steps=agent.steps) as recorder:  # fmt: skip
+        evaluate(agent.policy(0), env, 1, seed=1_000_000, recorder=recorder,
+                 learned_reward=recorded_reward(net) if net else None)  # fmt: skip
+    save_policies(folder / "policies", [agent.policy(m) for m in range(agent.n)], cfg.seeds,
+                  env_id=agent.env_id, steps=agent.steps, stage=stage)  # fmt: skip
+    result = run.finish(stage, {"curve": curve, "final": curve[-1]})
+    (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
+        missing_ok=True
+    )  # large; no longer needed
+    return result
+
+
+def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
+    """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
+    SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
+    same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
+    again."""
+    cfg, schedule = run.config, run.config.schedule
+    key = {"env": envs.resolve_env_id(env), "seeds": cfg.seeds, "sac": asdict(cfg.sac), "threads": cfg.threads,
+           "steps": schedule.transfer_steps, "eval_every": schedule.eval_every,
+           "eval_episodes": schedule.eval_episodes, "curve_episodes": schedule.curve_episodes,
+           "version": __version__}  # fmt: skip
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    cache = run.dir.parent / "baselines" / digest / "done.json"
+    if run.done(stage) is None and cache.exists():
+        run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
+        return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
+    result = train_and_evaluate(run, stage, env, rewards=None)
+    policies = run.stage_dir(stage) / "policies"
+    if not cache.exists() and policies.is_dir() and not (cache.parent / "policies").exists():
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=cache.parent, prefix=".policies-"))
+        shutil.copytree(policies, staging, dirs_exist_ok=True)
+        try:  # one rename: a run reusing the baseline never reads half-copied files
+            os.rename(staging, cache.parent / "policies")
+        except OSError:  # another run got there first, with the same (deterministic) policies
+            shutil.rmtree(staging, ignore_errors=True)
+    if not cache.exists():
+        storage.atomic_write_json(
+            cache, {"curve": result["curve"], "final": result["final"], "key": key}
+        )
+    return result
+
+
+def ml_irl_stage(
+    run: Run, stage: str, env: str, demos: Demonstrations, evaluate_env: str | None
+) -> dict[str, Any]:
+    """ML-IRL in ``env`` on ``demos``; checkpointed every iteration; evaluated in ``evaluate_env``."""
+    if (result := run.done(stage)) is not None:
+        run.say(f"{stage}: already done")
+        return result
+    cfg = run.config
+    folder = run.stage_dir(stage)
+    if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
+        learner, curve = MLIRL.load(latest, demos), storage.read_json(latest / "curve.json")
+        run.say(f"{stage}: resuming at iteration {learner.iteration}")
+    else:
+        try:
+            learner, curve = MLIRL(env, demos, cfg.seeds, cfg.ml_irl), []
+        except ValueError as error:  # demonstrations or settings that do not fit the environment
+            raise ExperimentError(str(error)) from None
+
+    heatmaps = (
+        ant_heatmaps(run, stage, demos) if learner.agent.obs_dim == len(OBSERVATION_NAMES) else None
+    )
+
+    def after(learner: MLIRL, metrics: dict[str, Any]) -> None:
+        run.log({"stage": stage, "event": "ml_irl", **metrics})
+        last = learner.iteration == cfg.ml_irl.iterations
+        if heatmaps and (
+            learner.iteration % cfg.schedule.irl_eval_every == 0 or last or learner.iteration == 1
+        ):
+            heatmaps(learner)
+        if (
+            learner.iteration % cfg.schedule.irl_record_every == 0 or last
+        ):  # agent samples, with the learned reward
+            net = learner.reward_net(0)
+            with TrajectoryWriter(folder / "samples" / f"iteration-{learner.iteration}.mcap", learner.agent.env_id,
+                                  seed=cfg.seeds[0], policy="ml_irl agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
+                policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
+                evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=2_000_000, recorder=recorder,
+                         learned_reward=recorded_reward(net))  # fmt: skip
+        if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
+            point = {"iteration": learner.iteration, "step": learner.agent.steps,
+                     **evaluate_members(learner.agent, evaluate_env,
+                                        cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
+                                        seed=1_000_000)}  # fmt: skip
+            curve.append(point)
+            run.log({"stage": stage, "event": "evaluation", **point})
+        if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
+
+            def write(checkpoint: Path) -> None:
+                learner.save(checkpoint, with_buffer=not last)
+                storage.atomic_write_json(checkpoint / "curve.json", curve)
+
+            write_checkpoint(folder / "checkpoints", f"iteration-{learner.iteration}", write)
+
+    learner.learn(
+        cfg.ml_irl.iterations - learner.iteration, progress=run.progress, on_iteration=after
+    )
+    exported = run.dir / "rewards.json"
+    if exported.exists():  # exported before an interruption: do not store the rewards twice
+        refs = storage.read_json(exported)["rewards"]
+    else:
+        registry = Registry()
+        refs, oracle_refs = [], []
+        for i, seed in enumerate(cfg.seeds):
+            recent = learner.agent.stats.recent[i]
+            metrics = {"agent_true_return": float(recent[-1]) if recent else None}
+            name = f"{cfg.kind}-{envs.resolve_env_id(env).split('/')[-1]}-seed{seed}"
+            refs.append(learner.export(registry, name, member=i, metrics=metrics).ref)
+            if cfg.oracle:
+                oracle_refs.append(
+                    learner.export(registry, f"{name}-oracle", member=i, oracle=True).ref
+                )
+        document = {"registry": str(registry.root), "rewards": refs}
+        storage.atomic_write_json(
+            exported, document | ({"oracle_rewards": oracle_refs} if cfg.oracle else {})
+        )
+    run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
+    oracle_refs = storage.read_json(exported).get("oracle_rewards", [])
+    save_policies(folder / "policies", [learner.agent.policy(m) for m in range(learner.agent.n)], cfg.seeds,
+                  env_id=learner.agent.env_id, iteration=learner.iteration, stage=stage)  # fmt: skip
+    return run.finish(stage, {"rewards": refs, "oracle_rewards": oracle_refs, "curve": curve,
+                              "final": curve[-1] if curve else None})  # fmt: skip
+
+
+def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL], None]:
+    """Log member 0's reward heatmaps on an ``irl_iteration`` timeline to ``heatmaps*.rrd``."""
+    slices = Slices.around(demos.observations, DEFAULT_PAIRS, size=48)
+    truth = slices.evaluate(state_reward)
+    folder = run.stage_dir(stage)
+    existing = len(list(folder.glob("heatmaps*.rrd"))) if folder.exists() else 0
+    folder.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(APP_ID, recording_id=f"{run.dir.name}-{stage}-heatmaps-{existing}")
+    rec.save(
+        folder / (f"heatmaps-{existing}.rrd" if existing else "heatmaps.rrd"),
+        default_blueprint=blueprint(slices),
+    )
+
+    def log(learner: MLIRL) -> None:
+        rec.set_time("irl_iteration", sequence=learner.iteration)
+        learned = slices.evaluate(net_reward(learner.reward_net(0)))
+        log_heatmaps(rec, slices, learned, truth)
+        rec.flush()
+        if (
+            learner.iteration == run.config.ml_irl.iterations
+        ):  # the final reward, as a picture for the report
+            save_png(run.dir / "heatmaps.png", slices, learned, truth,
+                     f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} ML-IRL iterations ({learner.agent.env_id})")  # fmt: skip
+
+    return log
+
+
+def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:
+    """Registry rewards checked against the destination's spaces (a clear error if they do not fit)."""
+    env = envs.make(dst)
+    registry = Registry()
+    loaded = []
+    for ref in refs:
+        try:
+            artifact = registry.load(ref)
+            check_compatible(artifact.metadata, env.observation_space, env.action_space)
+        except (RegistryError, IncompatibleRewardError) as error:
+            raise ExperimentError(str(error)) from None
+        loaded.append(artifact.net)
+    return loaded
