@@ -92,3 +92,31 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     assert rows[0].summary.interval is not None and rows[1].summary.interval is None
     with pytest.raises(TableError, match="share a seed"):
         group(run_rows(per_seed[0]) * 2)
+
+
+def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:
+    import torch
+
+    from envs.ant import OBSERVATION_NAMES
+    from rewards.nets import RewardNet, RewardSpec
+    from transfer.analysis.attribution import attribute
+    from transfer.rollouts import collect
+
+    rng = np.random.default_rng(0)
+    states = collect(
+        lambda o: rng.uniform(-1, 1, 8), "disabled_ant", episodes=1, seed=0
+    ).observations[0]
+    names = list(OBSERVATION_NAMES)
+    weight = torch.zeros(111, 1)
+    weight[names.index("torso_vx")] = 1.0  # the true reward's main term
+    weight[names.index("hip_1_velocity")] = 3.0  # and what the true reward ignores
+    net = RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(), clamp=None), [weight],
+                    [torch.zeros(1)])  # fmt: skip
+    result = attribute(net, states, states.mean(0))
+    assert result.shares.sum() == pytest.approx(1.0)
+    assert result.top(1)[0][0] == "hip_1_velocity" and result.top(1)[0][1] > 0.5
+    groups = result.grouped()
+    assert max(groups, key=groups.get).startswith("leg 1 joints")
+    assert (
+        groups["torso velocity"] < 0
+    )  # where the two rewards agree, it pulls against the disagreement

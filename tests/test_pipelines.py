@@ -122,6 +122,10 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     rescored = command("transfer.agreement", str(copy), "--episodes", "2", env=empty)
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((copy / "agreement.json").read_text()) == agreement
+    inspected = command("transfer.inspect", str(copy), "--episodes", "1", env=empty)
+    assert inspected.returncode == 0, inspected.stderr
+    shares = json.loads((copy / "inspect.json").read_text())["groups"]
+    assert len(shares) == 2 and sum(shares[0].values()) == pytest.approx(1.0)
     # Runs from before the policy files: the policies come from the last checkpoints, and are kept.
     for folder in (tmp_path / "run" / "stages").glob("*/policies"):
         shutil.rmtree(folder)
@@ -367,7 +371,8 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 def test_help_explains_the_commands() -> None:
     for module, option in (("transfer.reward", "--seeds"), ("transfer.data", "--seeds"),
                            ("transfer.expert", "--steps"), ("transfer.agreement", "--episodes"),
-                           ("transfer.table", "--out")):  # fmt: skip
+                           ("transfer.table", "--out"), ("transfer.inspect", "--episodes"),
+                           ("transfer.sweep", "status")):  # fmt: skip
         result = subprocess.run(
             [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
         )

@@ -1,0 +1,103 @@
+"""Which state entries make a learned reward disagree with the true one.
+
+On states s that policies visit in the destination, take the learned reward r and the state part
+of the true reward t (``envs.ant.state_reward``: forward velocity, contact cost, flip penalty),
+each standardized over those states, and their disagreement d(s) = z_r(s) - z_t(s). To first
+order the learned reward's change from a reference state x0 (the expert's mean state) splits
+over the entries (gradient x input):
+
+    r(s) - r(x0) ~ sum_j a_j(s),    a_j(s) = dr/ds_j(s) (s_j - x0_j).
+
+Entry j's share of the disagreement is cov(a_j, d) / sum_k cov(a_k, d): the entries with large
+shares are those through which the learned reward moves with its disagreement, i.e. what it
+reads that the true reward does not (or reads the other way). Shares are summed over groups of
+entries by body part and leg (``GROUPS``) for a table a reader can take in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from envs.ant import OBSERVATION_NAMES, state_reward
+from rewards.nets import RewardNet
+
+#: The bodies whose contact forces the observation holds, in its order (world first).
+BODIES = ("world", "torso", "front_left_leg", "aux_1", "shin_1", "front_right_leg", "aux_2", "shin_2",
+          "back_left_leg", "aux_3", "shin_3", "back_right_leg", "aux_4", "shin_4")  # fmt: skip
+
+
+def _groups() -> dict[str, list[int]]:
+    names = list(OBSERVATION_NAMES)
+    groups = {"torso height, orientation": list(range(5)), "torso velocity": list(range(13, 19))}
+    for leg in range(1, 5):
+        groups[f"leg {leg} joints (hip_{leg}, ankle_{leg}: angle, velocity)"] = [
+            i
+            for i, n in enumerate(names)
+            if n.split("_")[:2] in (["hip", str(leg)], ["ankle", str(leg)])
+        ]
+    groups["contact forces, torso"] = list(range(27 + 6, 27 + 12))
+    for leg in range(1, 5):
+        first = 27 + 6 * (2 + 3 * (leg - 1))
+        groups[f"contact forces, leg {leg} (3 bodies)"] = list(range(first, first + 18))
+    groups["contact forces, world"] = list(range(27, 33))
+    return groups
+
+
+#: Named groups of the 111 observation entries; legs 3 and 4 are the ones Disabled-Ant cripples.
+GROUPS = _groups()
+
+
+@dataclass(frozen=True)
+class Attribution:
+    """Shares of one learned reward's disagreement with the true reward over given states."""
+
+    correlation: float
+    """Pearson correlation of learned and true state reward over the states"""
+    shares: np.ndarray
+    """(111,) entry shares; they sum to 1"""
+
+    def grouped(self) -> dict[str, float]:
+        return {name: float(self.shares[idx].sum()) for name, idx in GROUPS.items()}
+
+    def top(self, k: int = 8) -> list[tuple[str, float]]:
+        order = np.argsort(-np.abs(self.shares))[:k]
+        return [(OBSERVATION_NAMES[i], float(self.shares[i])) for i in order]
+
+
+def attribute(net: RewardNet, states: np.ndarray, reference: np.ndarray) -> Attribution:
+    """``states`` (S, 111) visited in the destination; ``reference`` (111,) e.g. the expert's
+    mean state."""
+    if net.spec.inputs != "state":
+        raise ValueError("attribution needs a state-only reward r(s)")
+    x = torch.as_tensor(states, dtype=torch.float32).requires_grad_(True)
+    r = net(x)
+    (grad,) = torch.autograd.grad(r.sum(), x)
+    a = (grad * (x - torch.as_tensor(reference, dtype=torch.float32))).detach().double().numpy()
+    learned, true = r.detach().double().numpy(), state_reward(states).astype(np.float64)
+    z = [(v - v.mean()) / v.std() if v.std() > 0 else np.zeros_like(v) for v in (learned, true)]
+    d = z[0] - z[1]
+    a = a / (learned.std() or 1.0)  # on z_r's scale
+    cov = ((a - a.mean(0)) * (d - d.mean())[:, None]).mean(0)
+    total = cov.sum()
+    correlation = (
+        float(np.corrcoef(learned, true)[0, 1]) if learned.std() and true.std() else float("nan")
+    )
+    return Attribution(correlation, cov / total if total else np.zeros_like(cov))
+
+
+def markdown(labels: Sequence[str], attributions: Sequence[Attribution]) -> str:
+    """A table: one column per reward, one row per group of entries, then the top entries."""
+    lines = ["| entries | " + " | ".join(f"`{label}`" for label in labels) + " |",
+             "|---|" + "---|" * len(labels)]  # fmt: skip
+    grouped = [a.grouped() for a in attributions]
+    for name in GROUPS:
+        lines.append(f"| {name} | " + " | ".join(f"{g[name]:+.2f}" for g in grouped) + " |")
+    lines.append("| learned-true correlation over these states | "
+                 + " | ".join(f"{a.correlation:+.2f}" for a in attributions) + " |")  # fmt: skip
+    lines.append("| largest single entries | "
+                 + " | ".join(", ".join(f"{n} {s:+.2f}" for n, s in a.top(4)) for a in attributions) + " |")  # fmt: skip
+    return "\n".join(lines)

@@ -1,0 +1,104 @@
+"""Where a learned reward goes wrong: the state entries that drive its disagreement with the truth.
+
+``python -m transfer.inspect RUN_DIR`` plays the final destination policies of a finished
+transfer run (SAC on the learned reward, SAC on the true reward, ML-IRL's agent), collects the
+states they visit, and for each seed's learned reward splits its disagreement with the true
+reward over the 111 named observation entries, grouped by body part and leg
+(``transfer.analysis.attribution``; legs 3 and 4 are the ones Disabled-Ant cripples). Writes
+``RUN_DIR/inspect.json`` and ``inspect.md``; works on the folders in ``results/`` too.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import envs
+from envs.ant import OBSERVATION_NAMES
+from rewards import storage
+from transfer.agreement import STAGE_LABELS, run_rewards, stage_policies
+from transfer.analysis.attribution import GROUPS, attribute, markdown
+from transfer.cli import ArgumentParser, UsageError, run
+from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.rollouts import Demonstrations, rollout
+
+
+def run_states(run_dir: Path, episodes: int, seed: int) -> dict[str, np.ndarray]:
+    """States visited by each finished destination stage's final policies: label -> (S, obs)."""
+    config = storage.read_json(run_dir / "config.json")
+    states = {}
+    for stage in sorted((run_dir / "stages").glob("*")):
+        label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
+        if label is None or not (stage / "done.json").exists():
+            continue
+        policies = stage_policies(stage, config["seeds"], run_dir.parent / "baselines")
+        if policies is None:
+            continue
+        visited = [
+            obs
+            for policy in policies
+            for _, obs, *_ in rollout(policy, config["dst"], episodes, seed)
+        ]
+        states[label] = np.array(visited)
+    return states
+
+
+def expert_mean_state(config: dict) -> np.ndarray:
+    """The reference state: the mean of the run's expert states (the shipped expert's when the
+    run's file is not on this machine)."""
+    path = Path(config["demos"])
+    demos = Demonstrations.load(path if path.exists() else DEFAULT_DEMOS)
+    episodes = config.get("demo_episodes") or demos.episodes
+    return demos.observations[:episodes].reshape(-1, demos.observations.shape[-1]).mean(0)
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.inspect", description=__doc__.split("\n")[0],
+                            epilog="Writes RUN_DIR/inspect.json and inspect.md.")  # fmt: skip
+    parser.add_argument(
+        "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
+    )
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per policy")
+    parser.add_argument(
+        "--seed", type=int, default=4_000_000, help="episode k is reset with SEED + k"
+    )
+    return parser
+
+
+def main(args) -> int:
+    run_dir = args.run_dir.resolve()
+    if not (run_dir / "config.json").is_file():
+        raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
+    if args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    torch.set_num_threads(1)
+    config = storage.read_json(run_dir / "config.json")
+    if envs.make(config["dst"]).observation_space.shape != (len(OBSERVATION_NAMES),):
+        raise UsageError(f"{args.run_dir}: inspect reads the ants' 111 observation entries")
+    refs, nets = run_rewards(run_dir)
+    states = run_states(run_dir, args.episodes, args.seed)
+    if not states:
+        raise UsageError(f"{args.run_dir}: no finished destination stage with policies")
+    everything = np.concatenate(list(states.values()))
+    reference = expert_mean_state(config)
+    attributions = [attribute(net, everything, reference) for net in nets]
+    lines = [f"## Where the learned rewards disagree with the true reward in {envs.resolve_env_id(config['dst'])}", "",
+             f"States of {', '.join(states)} ({args.episodes} episodes per policy, {len(everything)} states); "
+             "each entry group's share of the disagreement d = z(learned) - z(true state reward), by gradient x input "
+             "from the expert's mean state (shares sum to 1; negative: that group pulls against the disagreement).",
+             "", markdown(refs, attributions)]  # fmt: skip
+    (run_dir / "inspect.md").write_text("\n".join(lines) + "\n")
+    storage.atomic_write_json(run_dir / "inspect.json", {
+        "rewards": refs, "policies": list(states), "episodes": args.episodes, "seed": args.seed,
+        "groups": [a.grouped() for a in attributions], "correlation": [a.correlation for a in attributions],
+        "shares": [dict(zip(OBSERVATION_NAMES, map(float, a.shares), strict=True)) for a in attributions],
+        "group_entries": GROUPS})  # fmt: skip
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
