@@ -81,7 +81,13 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         "data-obs_indices=torso-seed0",
     ]
     for cell in cells:
-        assert (folder / "cells" / cell["name"] / "results.json").is_file()
+        run_dir = folder / "cells" / cell["name"]
+        assert (run_dir / "results.json").is_file()
+        # finished: self-contained (its reward as a file) and small (no checkpoints, no recordings)
+        assert (
+            run_dir / "rewards" / "data_transfer-DisabledAnt-v0-seed0" / "reward.json"
+        ).is_file()
+        assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
     assert "`defaults`" in report and "`ml_irl.obs_indices=[0,1,2,3,4,13,14,15,16,17,18]`" in report
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"

@@ -22,6 +22,8 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
 
 Every cell is a run folder ``DIR/cells/NAME`` made by the pipelines' own command (recorded in
 ``DIR/sweep.json``), so the cells share the ground-truth baselines in ``DIR/cells/baselines``.
+A finished cell keeps what its tables and agreement need (configuration, results, report, final
+policies, its rewards as artifact folders) and drops its checkpoints and recordings.
 Cells run as Ray tasks of one CPU each: on a local Ray instance by default (as many at once as
 the machine has cores, or ``--parallel``), or on a cluster with ``--address``. Running the same
 sweep again skips finished cells and resumes the others from their last checkpoint; a cell's
@@ -222,7 +224,36 @@ def run_cell(folder: str, command: list[str]) -> int:
             failed.write_text(f"exit code {code}; see {folder}.log\n")
         else:
             failed.unlink(missing_ok=True)
+            finalize(folder_path)
         return code
+
+
+def finalize(folder: Path) -> None:
+    """Make a finished cell self-contained and small: its learned rewards copied in as artifact
+    folders (``rewards/NAME``, read by ``transfer.agreement`` without the registry), its metrics
+    log compressed, checkpoints, recordings and heatmap streams removed (its final policies stay
+    in ``stages/*/policies``)."""
+    import shutil
+
+    from rewards.registry import Registry
+
+    refs = storage.read_json(folder / "rewards.json")
+    for ref in (*refs["rewards"], *refs.get("oracle_rewards", [])):
+        target = folder / "rewards" / ref.split("@")[0]
+        if not target.exists():
+            Registry().export(ref, target)
+    for stage in (folder / "stages").glob("*"):
+        shutil.rmtree(stage / "checkpoints", ignore_errors=True)
+        shutil.rmtree(stage / "samples", ignore_errors=True)
+        for stream in (*stage.glob("*.mcap"), *stage.glob("*.rrd")):
+            stream.unlink()
+    metrics = folder / "metrics.jsonl"
+    if metrics.exists():  # kept, compressed: about a fifth of the size
+        import gzip
+
+        with open(metrics, "rb") as source, gzip.open(f"{metrics}.gz", "wb") as target:
+            shutil.copyfileobj(source, target)
+        metrics.unlink()
 
 
 def execute(folder: Path, sweep: Sweep, cells: list[Cell], address: str | None, parallel: int | None,
@@ -280,6 +311,10 @@ def cell_state(folder: Path) -> str:
 def last_return(folder: Path) -> str:
     """The last true return the cell's run logged: an evaluation, else ML-IRL's agent."""
     metrics = folder / "metrics.jsonl"
+    if (folder / "results.json").exists():
+        results = storage.read_json(folder / "results.json")
+        summary = results["results"][results["headline"]]["deterministic"]
+        return f"{results['headline']}: {summary['method_mean']:.1f} ({summary['ratio']:.2f} of the ground truth)"
     if not metrics.exists():
         return ""
     last = ""
