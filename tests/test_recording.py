@@ -209,3 +209,14 @@ def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> N
             assert "DepthImage:buffer" in entities[f"/heatmaps/{pair}/{kind}"][0].schema.names
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert DEFAULT_DEMOS.exists()
+
+
+def test_heatmap_grids_stay_where_the_robot_can_be() -> None:
+    from transfer.recording.heatmaps import GRID_SIZE, Slices
+
+    demos = load_demos(str(DEFAULT_DEMOS), 1)
+    slices = Slices.around(demos.observations, [("torso_z", "torso_vx")])
+    x_min, _, y_min, _ = slices.extents[0]
+    assert x_min >= 0.25  # the torso sphere's centre never goes below its radius
+    assert y_min < demos.observations[..., 13].min()  # velocities are padded freely
+    assert slices.states[0].shape == (GRID_SIZE, GRID_SIZE, 111)

@@ -27,6 +27,7 @@ from transfer.experiments.folders import load_demos
 from transfer.recording.heatmaps import (
     APP_ID,
     DEFAULT_PAIRS,
+    GRID_SIZE,
     Slices,
     UnknownFeatureError,
     blueprint,
@@ -96,7 +97,12 @@ def build_parser() -> ArgumentParser:
         default=DEFAULT_DEMOS,
         help="demonstrations that fix the base state and ranges",
     )
-    parser.add_argument("--grid", type=int, default=64, help="grid points per axis")
+    parser.add_argument(
+        "--grid",
+        type=int,
+        default=GRID_SIZE,
+        help="grid points per axis (a run's heatmaps use the default)",
+    )
     parser.add_argument("--save", type=Path, default=None, help="write the heatmaps to this .rrd")
     parser.add_argument("--png", type=Path, default=None, help="write a static PNG")
     return parser

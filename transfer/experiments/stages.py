@@ -266,7 +266,7 @@ def ml_irl_stage(
 
 def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL], None]:
     """Log member 0's reward heatmaps on an ``irl_iteration`` timeline to ``heatmaps*.rrd``."""
-    slices = Slices.around(demos.observations, DEFAULT_PAIRS, size=48)
+    slices = Slices.around(demos.observations, DEFAULT_PAIRS)
     truth = slices.evaluate(state_reward)
     folder = run.stage_dir(stage)
     existing = len(list(folder.glob("heatmaps*.rrd"))) if folder.exists() else 0

@@ -24,6 +24,11 @@ class UnknownFeatureError(ValueError):
 
 
 DEFAULT_PAIRS = (("torso_vx", "torso_vy"), ("torso_z", "torso_vx"))
+GRID_SIZE = 64
+"""grid points per axis, the same for ``transfer.heatmap`` and a run's heatmaps"""
+#: Physical bounds of entries whose padded range could leave them: the torso sphere (radius
+#: 0.25) cannot sink into the floor, so its centre's height stays above 0.25.
+LOWER_BOUNDS = {"torso_z": 0.25}
 COLOR_RANGE = (-3.0, 3.0)
 APP_ID = "transfer"
 
@@ -53,8 +58,9 @@ class Slices:
     states: list[np.ndarray]  # (size, size, obs_dim): row i is y, column j is x
 
     @classmethod
-    def around(cls, observations: np.ndarray, pairs, size: int = 64) -> Slices:
-        """Ranges from the demonstrations (their span, widened by half on each side)."""
+    def around(cls, observations: np.ndarray, pairs, size: int = GRID_SIZE) -> Slices:
+        """Ranges from the demonstrations (their span, widened by half on each side, within
+        ``LOWER_BOUNDS``)."""
         flat = observations.reshape(-1, observations.shape[-1])
         base = flat.mean(0)
         extents, states = [], []
@@ -62,10 +68,12 @@ class Slices:
             xi, yi = feature_index(x_name), feature_index(y_name)
             lo, hi = flat[:, [xi, yi]].min(0), flat[:, [xi, yi]].max(0)
             pad = 0.5 * np.maximum(hi - lo, 1e-3)
-            xs, ys = (
-                np.linspace(lo[0] - pad[0], hi[0] + pad[0], size),
-                np.linspace(lo[1] - pad[1], hi[1] + pad[1], size),
-            )
+            low = [
+                max(lo[k] - pad[k], LOWER_BOUNDS.get(OBSERVATION_NAMES[i], -np.inf))
+                for k, i in enumerate((xi, yi))
+            ]
+            xs = np.linspace(low[0], hi[0] + pad[0], size)
+            ys = np.linspace(low[1], hi[1] + pad[1], size)
             grid = np.broadcast_to(base, (size, size, base.size)).copy()
             grid[:, :, xi] = xs[None, :]
             grid[:, :, yi] = ys[:, None]
