@@ -37,10 +37,9 @@ def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_wors
         ratio_summary([0, 1], [1.0], [1.0, 2.0])
 
 
-def fake_run(
-    folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 1, 2), **ml_irl
-) -> Path:
-    config = default_config(kind, "quick", seeds=list(seeds))
+def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 1, 2), budget="quick",
+             **ml_irl) -> Path:  # fmt: skip
+    config = default_config(kind, budget, seeds=list(seeds))
     config.ml_irl = dataclasses.replace(config.ml_irl, **ml_irl)
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps(dataclasses.asdict(config)))
@@ -120,3 +119,26 @@ def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not()
     assert (
         groups["torso velocity"] < 0
     )  # where the two rewards agree, it pulls against the disagreement
+
+
+def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
+    tmp_path, monkeypatch
+) -> None:
+    from transfer.analysis.table import changes
+    from transfer.experiments import report
+
+    quick = default_config("reward_transfer", "quick", seeds=[0, 1, 2])
+    quick.ml_irl = dataclasses.replace(quick.ml_irl, obs_indices=TORSO_INDICES)
+    paper = fake_run(tmp_path / "paper", "reward_transfer", {"2_sac_learned_reward": [380.0, 300.0, 390.0],
+                     "3_sac_true_reward": [400.0, 350.0, 400.0]}, seeds=(100, 101, 102), budget="paper",
+                     obs_indices=TORSO_INDICES)  # fmt: skip
+    (row,) = run_rows(paper)
+    assert row.changes == changes(dataclasses.asdict(quick))  # the budget is not a setting
+    table = tmp_path / "table2.json"
+    table.write_text(json.dumps([dataclasses.asdict(row)]))
+    monkeypatch.setattr(report, "TABLE_2", table)
+    note = report.paper_budget_note(quick)
+    assert "the `paper` budget gave 0.93, 95% CI [" in note and "seeds 100, 101, 102" in note
+    assert "no paper-budget run with these settings" in report.paper_budget_note(
+        default_config("reward_transfer", "quick")
+    )

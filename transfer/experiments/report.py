@@ -91,8 +91,7 @@ def write_report(
     lines += ["", f"Method: {method}.", f"Command: `{results['command']}`{resumed}", f"Machine: {results['machine']}; wall time "
               f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
     if cfg.budget != "paper":
-        lines += ["", f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations): the README's Table 2 says "
-                  "what the `paper` budget gave on held-out seeds, and how well this budget predicts it."]  # fmt: skip
+        lines += ["", paper_budget_note(cfg)]
     agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
     lines += ["", agreement_markdown(agreement)]
     (run.dir / "report.md").write_text("\n".join(lines) + "\n")
@@ -103,6 +102,39 @@ def write_report(
         baseline["curve"],
     )
     return results
+
+
+#: The committed Table 2 rows (``python -m transfer.table ... --json``), in a source checkout.
+TABLE_2 = Path(__file__).resolve().parents[2] / "results" / "table2.json"
+
+
+def paper_budget_note(cfg) -> str:
+    """What the ``paper`` budget gave with this run's settings, from the committed Table 2 rows."""
+    import dataclasses
+
+    from transfer.analysis.table import changes
+
+    ours = changes(dataclasses.asdict(cfg))
+    rows = storage.read_json(TABLE_2) if TABLE_2.is_file() else []
+    match = [
+        r for r in rows if r["kind"] == cfg.kind and r["budget"] == "paper" and r["changes"] == ours
+    ]
+    if not match:
+        return (f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations), and no paper-budget run with "
+                f"these settings (`{ours}`) is committed yet (results/table2.json).")  # fmt: skip
+    notes = []
+    for row in match:
+        s = row["summary"]
+        interval = (
+            f", 95% CI [{s['interval'][0]:.2f}, {s['interval'][1]:.2f}]" if s["interval"] else ""
+        )
+        notes.append(f"{s['ratio']:.2f}{interval}, worst seed {s['worst']:.2f} ({row['readout']}, seeds "
+                     f"{', '.join(map(str, s['seeds']))}, run {row['run']})")  # fmt: skip
+    return (
+        f"Budget `{cfg.budget}` is not the paper's; with these settings the `paper` budget gave "
+        + "; ".join(notes)
+        + "."
+    )
 
 
 def reward_features(indices: tuple[int, ...] | None) -> str:
