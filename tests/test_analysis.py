@@ -13,7 +13,7 @@ import pytest
 
 from envs.ant import TORSO_INDICES
 from transfer.analysis.stats import ratio_summary
-from transfer.analysis.table import TableError, group, markdown, run_rows
+from transfer.analysis.table import group, markdown, run_rows
 from transfer.experiments.config import default_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +57,7 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
     data = fake_run(tmp_path / "data", "data_transfer", {"1_ml_irl_destination": [200, 100, 300],
                     "2_sac_true_reward": [400, 350, 400], "3_sac_learned_reward": [380, 300, 400]})  # fmt: skip
     (row,) = run_rows(reward)
-    assert row.changes == "ml_irl.obs_indices=[0,1,2,3,4,13,14,15,16,17,18]"
+    assert row.changes == "ml_irl.obs_indices=torso"
     assert row.summary.ratio == pytest.approx(750 / 1150) and row.summary.worst_seed == 2
     assert row.kendall_tau == pytest.approx(0.75)  # NaN taus left out
     rows = run_rows(data)
@@ -89,8 +89,8 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     assert [r.run for r in rows] == ["seed0 +2", "other"]
     assert rows[0].summary.seeds == [0, 1, 2] and rows[0].summary.ratio == pytest.approx(0.5)
     assert rows[0].summary.interval is not None and rows[1].summary.interval is None
-    with pytest.raises(TableError, match="share a seed"):
-        group(run_rows(per_seed[0]) * 2)
+    repeated = group(run_rows(per_seed[0]) * 2)  # a repeat of the same seed stays its own row
+    assert [r.run for r in repeated] == ["seed0", "seed0"]
 
 
 def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:

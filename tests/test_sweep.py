@@ -89,7 +89,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         ).is_file()
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
-    assert "`defaults`" in report and "`ml_irl.obs_indices=[0,1,2,3,4,13,14,15,16,17,18]`" in report
+    assert "`defaults`" in report and "`ml_irl.obs_indices=torso`" in report
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
     status = sweep("status", str(folder), env=registry_env)
     assert (

@@ -3,7 +3,7 @@
 ``python -m transfer.table RUN_DIR [RUN_DIR ...]`` prints one markdown row per read-out (SAC on
 the learned reward; the ML-IRL agent and, when run, the retrained SAC of data transfer), naming
 the settings in which each run differs from today's defaults; runs that differ only in their seeds
-(one run per seed, as sweeps make them) are merged into one row. ``--out`` also writes it to a file
+(one run per seed, as sweeps make them) are merged into one row; repeats of a seed stay apart. ``--out`` also writes it to a file
 and ``--json`` writes the rows as JSON. This is how the README's tables are made.
 """
 
@@ -37,10 +37,7 @@ def main(args) -> int:
             rows += run_rows(folder)
         except (TableError, storage.CorruptFileError) as error:
             raise UsageError(str(error)) from None
-    try:
-        rows = rows if args.per_run else group(rows)
-    except TableError as error:
-        raise UsageError(str(error)) from None
+    rows = rows if args.per_run else group(rows)
     text = markdown(rows)
     print(text)
     if args.out:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from envs.ant import FEATURE_SETS
 from rewards import storage
 from transfer.analysis.stats import RatioSummary, ratio_summary
 
@@ -26,6 +27,10 @@ READOUTS = {
     "data_transfer": {"ml_irl_destination": "ML-IRL agent", "sac_learned_reward": "SAC retrained on the learned reward"},
 }  # fmt: skip
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
+#: Settings that change how a run is observed or computed, not what it learns.
+NOT_LEARNING = {"ml_irl.deterministic_eval_episodes", "schedule.irl_record_every", "schedule.irl_checkpoint_every",
+                "schedule.curve_episodes", "schedule.eval_every", "schedule.irl_eval_every",
+                *(f"{p}.{k}" for p in ("sac", "ml_irl.sac") for k in ("compile", "device", "flush_denormals"))}  # fmt: skip
 
 
 class TableError(ValueError):
@@ -57,20 +62,35 @@ def _flatten(document: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: document}
 
 
+def encode(value: Any) -> str:
+    return json.dumps(value, separators=(",", ":"))
+
+
+def feature_name(indices: list[int] | None) -> str:
+    """A reward's inputs as ``--set ml_irl.obs_indices`` takes them: all, a named set, a list."""
+    if indices is None:
+        return "all"
+    named = [name for name, members in FEATURE_SETS.items() if list(members) == list(indices)]
+    return named[0] if named else encode(indices)
+
+
 def changes(config: dict[str, Any]) -> str:
-    """The run's settings that differ from today's defaults for its kind and budget."""
+    """The run's settings that differ from today's defaults for its kind and budget (leaving out
+    those that only change how it is observed or computed, ``NOT_LEARNING``)."""
     from transfer.experiments.config import default_config
 
     default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"])))
-    ours = _flatten(config)
+    ours = _flatten({"demo_episodes": None, **config})  # the first runs used every demonstration
     differ = []
     for key, value in sorted(ours.items()):
-        if key.split(".")[0] in NOT_SETTINGS or key not in default:
+        if key.split(".")[0] in NOT_SETTINGS or key in NOT_LEARNING or key not in default:
             continue
         normal = list(value) if isinstance(value, tuple) else value
         expected = list(default[key]) if isinstance(default[key], tuple) else default[key]
         if normal != expected:
-            differ.append(f"{key}={json.dumps(normal, separators=(',', ':'))}")
+            differ.append(
+                f"{key}={feature_name(normal) if key.endswith('obs_indices') else encode(normal)}"
+            )
     return " ".join(differ) or "defaults"
 
 
@@ -107,15 +127,20 @@ def run_rows(run_dir: Path) -> list[Row]:
 
 def group(rows: list[Row]) -> list[Row]:
     """Rows that differ only in their seeds (e.g. one run per seed) merged into one, in order
-    of first appearance; a merged row's run is the first run's name with ``+K`` more."""
-    groups: dict[tuple, list[Row]] = {}
+    of first appearance; a merged row's run is the first run's name with ``+K`` more. Runs that
+    share a seed and a setting are repeats (other code, other streams) and stay apart."""
+    groups: list[tuple[tuple, list[Row]]] = []
     for row in rows:
-        groups.setdefault((row.kind, row.budget, row.changes, row.readout), []).append(row)
+        key = (row.kind, row.budget, row.changes, row.readout)
+        fits = [members for k, members in groups if k == key
+                and not {s for r in members for s in r.summary.seeds} & set(row.summary.seeds)]  # fmt: skip
+        if fits:
+            fits[0].append(row)
+        else:
+            groups.append((key, [row]))
     merged = []
-    for members in groups.values():
+    for _, members in groups:
         seeds = [s for r in members for s in r.summary.seeds]
-        if len(set(seeds)) != len(seeds):
-            raise TableError(f"runs {', '.join(r.run for r in members)} share a seed and a setting")
         summary = ratio_summary(seeds, [v for r in members for v in r.summary.method],
                                 [v for r in members for v in r.summary.ground_truth])  # fmt: skip
         taus = [r.kendall_tau for r in members if r.kendall_tau is not None]
