@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 import envs
 from envs.ant import OBSERVATION_NAMES
@@ -26,11 +27,14 @@ from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.rollouts import Demonstrations, rollout
 
 
-def run_states(run_dir: Path, episodes: int, seed: int) -> dict[str, np.ndarray]:
+def run_states(
+    run_dir: Path, episodes: int, seed: int, progress: bool = False
+) -> dict[str, np.ndarray]:
     """States visited by each finished destination stage's final policies: label -> (S, obs)."""
     config = storage.read_json(run_dir / "config.json")
     states = {}
-    for stage in sorted((run_dir / "stages").glob("*")):
+    for stage in tqdm(sorted((run_dir / "stages").glob("*")), desc="playing policies", unit="stage",
+                      disable=not progress):  # fmt: skip
         label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
         if label is None or not (stage / "done.json").exists():
             continue
@@ -65,6 +69,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=4_000_000, help="episode k is reset with SEED + k"
     )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -79,7 +84,7 @@ def main(args) -> int:
     if envs.make(config["dst"]).observation_space.shape != (len(OBSERVATION_NAMES),):
         raise UsageError(f"{args.run_dir}: inspect reads the ants' 111 observation entries")
     refs, nets = run_rewards(run_dir)
-    states = run_states(run_dir, args.episodes, args.seed)
+    states = run_states(run_dir, args.episodes, args.seed, progress=not args.no_progress)
     if not states:
         raise UsageError(f"{args.run_dir}: no finished destination stage with policies")
     everything = np.concatenate(list(states.values()))
