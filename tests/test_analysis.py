@@ -53,11 +53,11 @@ def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 
 
 def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None:
     reward = fake_run(tmp_path / "torso", "reward_transfer", {"2_sac_learned_reward": [300, 350, 100],
-                      "3_sac_true_reward": [400, 350, 400]}, obs_indices=TORSO_INDICES)  # fmt: skip
+                      "3_sac_true_reward": [400, 350, 400]}, obs_indices=None)  # fmt: skip
     data = fake_run(tmp_path / "data", "data_transfer", {"1_ml_irl_destination": [200, 100, 300],
                     "2_sac_true_reward": [400, 350, 400], "3_sac_learned_reward": [380, 300, 400]})  # fmt: skip
     (row,) = run_rows(reward)
-    assert row.changes == "ml_irl.obs_indices=torso"
+    assert row.changes == "ml_irl.obs_indices=all"  # the ants' default is the torso's state
     assert row.summary.ratio == pytest.approx(750 / 1150) and row.summary.worst_seed == 2
     assert row.kendall_tau == pytest.approx(0.75)  # NaN taus left out
     rows = run_rows(data)
@@ -84,7 +84,7 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     per_seed = [fake_run(tmp_path / f"seed{s}", "reward_transfer", {"2_sac_learned_reward": [100.0 * (s + 1)],
                          "3_sac_true_reward": [400.0]}, seeds=[s]) for s in range(3)]  # fmt: skip
     other = fake_run(tmp_path / "other", "reward_transfer", {"2_sac_learned_reward": [50.0],
-                     "3_sac_true_reward": [400.0]}, seeds=[0], obs_indices=TORSO_INDICES)  # fmt: skip
+                     "3_sac_true_reward": [400.0]}, seeds=[0], obs_indices=None)  # fmt: skip
     rows = group([r for folder in (*per_seed, other) for r in run_rows(folder)])
     assert [r.run for r in rows] == ["seed0 +2", "other"]
     assert rows[0].summary.seeds == [0, 1, 2] and rows[0].summary.ratio == pytest.approx(0.5)
@@ -139,6 +139,6 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     monkeypatch.setattr(report, "TABLE_2", table)
     note = report.paper_budget_note(quick)
     assert "the `paper` budget gave 0.93, 95% CI [" in note and "seeds 100, 101, 102" in note
-    assert "no paper-budget run with these settings" in report.paper_budget_note(
-        default_config("reward_transfer", "quick")
-    )
+    every_entry = default_config("reward_transfer", "quick")
+    every_entry.ml_irl.obs_indices = None
+    assert "no paper-budget run with these settings" in report.paper_budget_note(every_entry)

@@ -15,6 +15,7 @@ import pytest
 import rerun as rr
 import torch
 
+from envs.ant import TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
 from transfer.experiments.config import DEFAULT_DEMOS
@@ -56,7 +57,7 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
             assert row["worst"] == min(row["per_seed"])
     report = (run_dir / "report.md").read_text()
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
-    assert "no interval (2 seeds)" in report and "all 111 observation entries" in report
+    assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
     for ref in refs:  # the learned rewards are in the registry, intact
@@ -291,6 +292,7 @@ def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
                                            "--out", str(tmp_path / "run")])  # fmt: skip
     config, run_dir = resolve(args, "data_transfer")
     assert (config.ml_irl.iterations, config.ml_irl.sac_steps) == (7, 900)
+    assert config.ml_irl.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
     assert config.demo_episodes == 1  # the paper's single expert trajectory
     saved = config_from_json(json.loads((run_dir / "config.json").read_text()))
     assert (saved.ml_irl.iterations, saved.schedule.irl_iterations) == (7, 7)

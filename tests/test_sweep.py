@@ -89,13 +89,10 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         ).is_file()
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
-    assert "`defaults`" in report and "`ml_irl.obs_indices=torso`" in report
+    assert "`ml_irl.obs_indices=all`" in report and "`defaults`" in report  # torso: the default
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
     status = sweep("status", str(folder), env=registry_env)
-    assert (
-        status.stdout.startswith("2 done, 0 running")
-        and "2_sac_true_reward step 1000" in status.stdout
-    )
+    assert status.stdout.startswith("2 done, 0 running") and "of the ground truth" in status.stdout
     # The rewards went to the registry this shell names, although the Ray workers were started elsewhere.
     assert (tmp_path / "registry" / "data_transfer-DisabledAnt-v0-seed0").is_dir()
     again = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",

@@ -79,7 +79,8 @@ def changes(config: dict[str, Any]) -> str:
     those that only change how it is observed or computed, ``NOT_LEARNING``)."""
     from transfer.experiments.config import default_config
 
-    default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"])))
+    ends = {k: config[k] for k in ("src", "dst") if k in config}
+    default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"], **ends)))
     ours = _flatten({"demo_episodes": None, **config})  # the first runs used every demonstration
     differ = []
     for key, value in sorted(ours.items()):

@@ -13,9 +13,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import assets
-from envs.ant import FEATURE_SETS
+import envs
+from envs.ant import FEATURE_SETS, TORSO_INDICES
 from transfer.ml_irl import MLIRLConfig
 from transfer.sac import SACConfig
+
+#: The environments whose observations have the ants' 111 named entries.
+ANTS = {"transfer/CustomAnt-v0", "transfer/DisabledAnt-v0"}
 
 
 class ExperimentError(ValueError):
@@ -153,6 +157,10 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
     config = PipelineConfig(
         kind=kind, budget=budget, schedule=dataclasses.replace(BUDGETS[budget]), **fields
     )
+    if {envs.resolve_env_id(config.src), envs.resolve_env_id(config.dst)} <= ANTS:
+        # The reward reads the root body's state: on the tuning seeds it transfers far better
+        # than one of all 111 entries, which pays for the healthy legs' motion (README, Table 2).
+        config.ml_irl.obs_indices = TORSO_INDICES
     if budget == "smoke":
         config.ml_irl.agent_episodes = 1
         config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
