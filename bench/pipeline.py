@@ -33,19 +33,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from sac import rate  # bench/sac.py: calls per second, after a warm-up
 
 FILLED = 125_000
-
-
-def timed(fn, seconds: float, warmup: int = 20) -> float:
-    """Calls of ``fn`` per second."""
-    for _ in range(warmup):
-        fn()
-    count, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        fn()
-        count += 1
-    return count / elapsed
 
 
 def filled_agent(members: int):
@@ -79,8 +69,8 @@ def learned_reward(members: int):
 
 def components(members: int, seconds: float) -> dict[str, float]:
     agent = filled_agent(members)
-    env = timed(lambda: agent.step_envs(random=True), seconds)
-    update = timed(agent.update, seconds)
+    env = rate(lambda: agent.step_envs(random=True), seconds)
+    update = rate(agent.update, seconds)
     reward_fn = learned_reward(members)
 
     def relabelled_update():
@@ -88,7 +78,7 @@ def components(members: int, seconds: float) -> dict[str, float]:
         agent.buffer.relabel(reward_fn, slot, slot + 1)
         agent.update(learned=True)
 
-    per_step = timed(relabelled_update, seconds)
+    per_step = rate(relabelled_update, seconds)
     start = time.perf_counter()
     agent.buffer.relabel(reward_fn, 0, FILLED)
     full = time.perf_counter() - start
