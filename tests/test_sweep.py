@@ -60,11 +60,25 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
         command[1:4] == ["-m", "transfer.reward", "--seeds"] and "ml_irl.obs_indices=all" in command
     )
     for bad, message in (({"grid": {"ml_irl.nope": [1]}}, "no setting 'nope'"),
+                         ({"population": "yes"}, "population is true or false"),
                          ({"set": {"ml_irl.obs_indices": "legs"}}, "one of no_contacts, torso"),
                          ({"experiments": ["both"]}, "experiments must be some of"),
                          ({"set": {"ml_irl.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
         with pytest.raises(SweepError, match=message):
             parse_spec(bad)
+
+
+def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run() -> None:
+    spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1, 5],
+                       "population": True, "grid": {"ml_irl.obs_indices": ["all", "torso"]}})  # fmt: skip
+    cells = spec.cells()
+    assert [c.name for c in cells[:2]] == [
+        "reward-obs_indices=all-seeds0+1+5",
+        "data-obs_indices=all-seeds0+1+5",
+    ]
+    assert len(cells) == 2 * 2
+    command = cells[0].command(Path("/tmp/x"), "smoke")
+    assert command[command.index("--seeds") + 1 : command.index("--budget")] == ["0", "1", "5"]
 
 
 def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(

@@ -1,4 +1,5 @@
-"""Sweeps: a grid of transfer runs on Ray, one run per (experiment, setting, seed).
+"""Sweeps: a grid of transfer runs on Ray, one run per (experiment, setting, seed), or per
+(experiment, setting) with ``population = true``.
 
     python -m transfer.sweep run SPEC.toml [--out DIR] [--address ADDR]
     python -m transfer.sweep run --experiments reward data --seeds 0 1 --budget quick \\
@@ -19,6 +20,10 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
     [[variants]]
     name = "fresh-samples"
     set = {"ml_irl.agent_samples" = "fresh", "ml_irl.agent_episodes" = 10}
+
+``population = true`` runs all seeds of a setting in one process, as the pipelines' population
+(batched networks, one env per seed): on few cores that costs less per seed than a process per
+seed (``bench/pipeline.py``), on a cluster it spreads less.
 
 Every cell is a run folder ``DIR/cells/NAME`` made by the pipelines' own command (recorded in
 ``DIR/sweep.json``), so the cells share the ground-truth baselines in ``DIR/cells/baselines``.
@@ -51,7 +56,7 @@ from rewards import storage
 from transfer.cli import ArgumentParser, UsageError, run
 
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
-SPEC_KEYS = {"experiments", "budget", "seeds", "set", "grid", "variants"}
+SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
 
 
 class SweepError(ValueError):
@@ -65,7 +70,7 @@ class Cell:
     name: str
     experiment: str
     variant: str
-    seed: int
+    seeds: tuple[int, ...]
     overrides: dict[str, Any]
 
     def command(self, folder: Path, budget: str) -> list[str]:
@@ -75,7 +80,7 @@ class Cell:
             for key, value in self.overrides.items()
             for arg in ("--set", f"{key}={encode(value)}")
         ]
-        return [sys.executable, "-m", EXPERIMENTS[self.experiment], "--seeds", str(self.seed), "--budget", budget,
+        return [sys.executable, "-m", EXPERIMENTS[self.experiment], "--seeds", *map(str, self.seeds), "--budget", budget,
                 *sets, "--out", str(folder), "--no-progress"]  # fmt: skip
 
 
@@ -86,6 +91,8 @@ class Sweep:
     experiments: list[str]
     budget: str
     seeds: list[int]
+    population: bool = False
+    """all seeds of a setting in one run (one process) instead of a run per seed"""
     common: dict[str, Any] = field(default_factory=dict)
     grid: dict[str, list[Any]] = field(default_factory=dict)
     variants: list[dict[str, Any]] = field(default_factory=list)
@@ -108,13 +115,21 @@ class Sweep:
         return settings
 
     def cells(self) -> list[Cell]:
-        cells = [Cell(f"{experiment}-{name}-seed{seed}", experiment, name, seed, overrides)
-                 for name, overrides in self.settings() for experiment in self.experiments
-                 for seed in self.seeds]  # fmt: skip
+        groups = [tuple(self.seeds)] if self.population else [(seed,) for seed in self.seeds]
+        cells = [
+            Cell(f"{experiment}-{name}-{seed_label(seeds)}", experiment, name, seeds, overrides)
+            for name, overrides in self.settings()
+            for experiment in self.experiments
+            for seeds in groups
+        ]
         names = [c.name for c in cells]
         if len(set(names)) != len(names):
             raise SweepError("two settings of the sweep get the same name: name its variants apart")
         return cells
+
+
+def seed_label(seeds: tuple[int, ...]) -> str:
+    return f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "+".join(map(str, seeds))
 
 
 def encode(value: Any) -> str:
@@ -141,6 +156,9 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     seeds = document.get("seeds", list(TUNING_SEEDS))
     if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) for s in seeds):
         raise SweepError(f"seeds must be distinct integers, got {seeds}")
+    population = document.get("population", False)
+    if not isinstance(population, bool):
+        raise SweepError(f"population is true or false, got {population!r}")
     grid = document.get("grid", {})
     if not all(isinstance(v, list) and v for v in grid.values()):
         raise SweepError("every grid entry is a non-empty list of values")
@@ -148,7 +166,8 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     for variant in variants:
         if set(variant) != {"name", "set"} or not variant["name"]:
             raise SweepError("every variant has a name and a set of settings, and nothing else")
-    sweep = Sweep(list(experiments), budget, list(seeds), document.get("set", {}), grid, variants)
+    sweep = Sweep(list(experiments), budget, list(seeds), population, document.get("set", {}), grid,
+                  variants)  # fmt: skip
     for _, overrides in sweep.settings():
         check_overrides(overrides, budget)
     return sweep
@@ -417,6 +436,8 @@ def build_parser() -> ArgumentParser:
     start.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
     start.add_argument("--budget", default=None, help="smoke, quick or paper (default quick)")
     start.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0-5")
+    start.add_argument("--population", action="store_true", default=None,
+                       help="all seeds of a setting in one run")  # fmt: skip
     start.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="for every cell"
     )
@@ -459,6 +480,7 @@ def spec_from_args(args) -> tuple[dict[str, Any], str]:
         ("experiments", args.experiments),
         ("budget", args.budget),
         ("seeds", args.seeds),
+        ("population", args.population),
     ):
         if value is not None:
             document[key] = value
