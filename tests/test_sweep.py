@@ -61,6 +61,8 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
     )
     for bad, message in (({"grid": {"ml_irl.nope": [1]}}, "no setting 'nope'"),
                          ({"population": "yes"}, "population is true or false"),
+                         ({"experiments": ["data"], "variants": [{"name": "v", "set": {}, "experiments": ["reward"]}]},
+                          "its experiments must be some of"),
                          ({"set": {"ml_irl.obs_indices": "legs"}}, "one of no_contacts, torso"),
                          ({"experiments": ["both"]}, "experiments must be some of"),
                          ({"set": {"ml_irl.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
@@ -68,7 +70,9 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
             parse_spec(bad)
 
 
-def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run() -> None:
+def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_in_their_experiments() -> (
+    None
+):
     spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1, 5],
                        "population": True, "grid": {"ml_irl.obs_indices": ["all", "torso"]}})  # fmt: skip
     cells = spec.cells()

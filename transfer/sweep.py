@@ -20,6 +20,10 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
     [[variants]]
     name = "fresh-samples"
     set = {"ml_irl.agent_samples" = "fresh", "ml_irl.agent_episodes" = 10}
+    [[variants]]
+    name = "standardized"
+    experiments = ["reward"]      # a variant may run in some of the experiments only
+    set = {"ml_irl.export_standardized" = true}
 
 ``population = true`` runs all seeds of a setting in one process, as the pipelines' population
 (batched networks, one env per seed): on few cores that costs less per seed than a process per
@@ -97,8 +101,9 @@ class Sweep:
     grid: dict[str, list[Any]] = field(default_factory=dict)
     variants: list[dict[str, Any]] = field(default_factory=list)
 
-    def settings(self) -> list[tuple[str, dict[str, Any]]]:
-        """(name, overrides) of every setting: each variant (or none) with each grid point."""
+    def settings(self) -> list[tuple[str, dict[str, Any], list[str]]]:
+        """(name, overrides, experiments) of every setting: each variant (or none) with each grid
+        point, run in the sweep's experiments or in those its variant names."""
         keys = list(self.grid)
         points = [
             dict(zip(keys, values, strict=True))
@@ -107,19 +112,22 @@ class Sweep:
         variants = self.variants or [{"name": "", "set": {}}]
         settings = []
         for variant in variants:
+            experiments = [
+                e for e in self.experiments if e in variant.get("experiments", self.experiments)
+            ]
             for point in points:
                 parts = [variant["name"]] if variant["name"] else []
                 parts += [f"{key.split('.')[-1]}={encode(value)}" for key, value in point.items()]
                 name = safe("_".join(parts) or "defaults")
-                settings.append((name, {**self.common, **variant["set"], **point}))
+                settings.append((name, {**self.common, **variant["set"], **point}, experiments))
         return settings
 
     def cells(self) -> list[Cell]:
         groups = [tuple(self.seeds)] if self.population else [(seed,) for seed in self.seeds]
         cells = [
             Cell(f"{experiment}-{name}-{seed_label(seeds)}", experiment, name, seeds, overrides)
-            for name, overrides in self.settings()
-            for experiment in self.experiments
+            for name, overrides, experiments in self.settings()
+            for experiment in experiments
             for seeds in groups
         ]
         names = [c.name for c in cells]
@@ -164,11 +172,20 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
         raise SweepError("every grid entry is a non-empty list of values")
     variants = document.get("variants", [])
     for variant in variants:
-        if set(variant) != {"name", "set"} or not variant["name"]:
-            raise SweepError("every variant has a name and a set of settings, and nothing else")
+        if (
+            not {"name", "set"} <= set(variant) <= {"name", "set", "experiments"}
+            or not variant["name"]
+        ):
+            raise SweepError(
+                "every variant has a name, a set of settings and optionally its experiments, nothing else"
+            )
+        if not set(variant.get("experiments", experiments)) <= set(experiments):
+            raise SweepError(
+                f"variant {variant['name']}: its experiments must be some of {experiments}"
+            )
     sweep = Sweep(list(experiments), budget, list(seeds), population, document.get("set", {}), grid,
                   variants)  # fmt: skip
-    for _, overrides in sweep.settings():
+    for _, overrides, _ in sweep.settings():
         check_overrides(overrides, budget)
     return sweep
 
