@@ -39,7 +39,7 @@ FILLED = 125_000
 
 
 def filled_agent(members: int):
-    from transfer.sac import SAC, SACConfig
+    from transfer.rl.sac import SAC, SACConfig
 
     agent = SAC("custom_ant", list(range(members)), SACConfig(buffer_size=FILLED + 10_000))
     rng = np.random.default_rng(0)
@@ -53,7 +53,7 @@ def filled_agent(members: int):
 
 def learned_reward(members: int):
     from rewards import nets
-    from transfer.ml_irl import MLIRLConfig
+    from transfer.learners.ml_irl import MLIRLConfig
 
     cfg = MLIRLConfig()
     spec = nets.RewardSpec(
@@ -99,7 +99,7 @@ def pipeline(members: int) -> dict[str, float]:
     from transfer.experiments.config import BUDGETS, DEFAULT_DEMOS
     from transfer.experiments.folders import load_demos
     from transfer.experiments.stages import evaluate_members
-    from transfer.ml_irl import MLIRL
+    from transfer.learners.ml_irl import MLIRL
 
     budget = BUDGETS["quick"]
     learner = MLIRL("disabled_ant", load_demos(str(DEFAULT_DEMOS), 1), list(range(members)))

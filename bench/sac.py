@@ -45,7 +45,7 @@ def rate(fn, seconds: float, warmup: int = 20) -> float:
 
 
 def ours(members: int, seconds: float, compile: bool = False) -> float:
-    from transfer.sac import SAC, SACConfig
+    from transfer.rl.sac import SAC, SACConfig
 
     agent = SAC(
         "custom_ant",
@@ -89,7 +89,7 @@ def matmul_gflops(seconds: float, size: int = 1024) -> float:
 def update_flops() -> float:
     """Floating-point operations of the products one SAC update needs (multiply-adds x 2).
 
-    Counted as ``transfer.sac`` computes the update, with nothing it can skip: the observation
+    Counted as ``transfer.rl.sac`` computes the update, with nothing it can skip: the observation
     rows of the actor's and both critics' first layers are one product with s (shared by the
     critics' (s, a) and (s, a~) passes) and one with s' (actor and target critics); the actor
     runs over [s'; s], the critics over [(s, a); (s, a~)], the target critics over (s', a').

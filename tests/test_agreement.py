@@ -8,8 +8,8 @@ import torch
 
 from envs.ant import state_reward
 from rewards.nets import RewardNet, RewardSpec
-from transfer.agreement import kendall_tau, score, step_correlation
-from transfer.rollouts import rollout
+from transfer.analysis.agreement import kendall_tau, score, step_correlation
+from transfer.common.rollouts import rollout
 
 
 def velocity_reward(scale: float = 1.0, shift: float = 0.0) -> RewardNet:

@@ -99,7 +99,7 @@ def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not()
     from envs.ant import OBSERVATION_NAMES
     from rewards.nets import RewardNet, RewardSpec
     from transfer.analysis.attribution import attribute
-    from transfer.rollouts import collect
+    from transfer.common.rollouts import collect
 
     rng = np.random.default_rng(0)
     states = collect(

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from rewards.registry import Registry
-from transfer.agreement import score, step_correlation
-from transfer.ml_irl import MLIRL, MLIRLConfig
-from transfer.rollouts import Demonstrations, collect
-from transfer.sac import SAC, SACConfig
+from transfer.analysis.agreement import score, step_correlation
+from transfer.common.rollouts import Demonstrations, collect
+from transfer.learners.ml_irl import MLIRL, MLIRLConfig
+from transfer.rl.sac import SAC, SACConfig
 
 
 @pytest.fixture(scope="module")
@@ -152,10 +152,12 @@ def test_standardized_export_has_zero_mean_unit_std_on_the_last_gradients_states
 
 
 def test_exported_reward_names_the_code_it_was_trained_with(demos, tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr("transfer.ml_irl.project_commit", lambda: "a" * 40)
+    monkeypatch.setattr("transfer.learners.ml_irl.project_commit", lambda: "a" * 40)
     learner = MLIRL("Pendulum-v1", demos, [3], config()).learn(1)
     learner.save(tmp_path / "ckpt")
-    monkeypatch.setattr("transfer.ml_irl.project_commit", lambda: "b" * 40)  # resumed on newer code
+    monkeypatch.setattr(
+        "transfer.learners.ml_irl.project_commit", lambda: "b" * 40
+    )  # resumed on newer code
     resumed = MLIRL.load(tmp_path / "ckpt", demos).learn(1)
     metadata = resumed.export(Registry(tmp_path / "registry"), "pendulum_ml_irl").metadata
     assert metadata["project_commit"] == "a" * 40  # where training started, not HEAD at export

@@ -194,7 +194,7 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     from transfer import data
     from transfer.cli import run
     from transfer.experiments import stages
-    from transfer.sac import SAC
+    from transfer.rl.sac import SAC
 
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
     seen = []  # every SAC that learned on a learned reward, after it learned
@@ -406,9 +406,9 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
 def test_a_population_trains_each_member_on_its_own_standardized_reward() -> None:
     from dataclasses import replace
 
-    from transfer.common.buffers import Batch
     from transfer.experiments.config import ExperimentError
     from transfer.experiments.stages import batched_reward_fn
+    from transfer.rl.buffers import Batch
 
     spec = RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16,))
     nets = [

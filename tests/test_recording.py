@@ -17,10 +17,10 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
+from transfer.common.rollouts import collect
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
 from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
-from transfer.rollouts import collect
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES, STEPS = 2, 500

@@ -7,12 +7,12 @@ import pytest
 import torch
 
 from rewards import storage
-from transfer.common import native
-from transfer.common.networks import forward
-from transfer.common.optim import FlatAdam
-from transfer.policy import Policy, squash
-from transfer.rollouts import evaluate
-from transfer.sac import SAC, SACConfig
+from transfer.common.rollouts import evaluate
+from transfer.rl import native
+from transfer.rl.networks import forward
+from transfer.rl.optim import FlatAdam
+from transfer.rl.policy import Policy, squash
+from transfer.rl.sac import SAC, SACConfig
 
 
 def small_config(**overrides) -> SACConfig:

@@ -1,11 +1,11 @@
-"""The paper's claims, checked exactly on gridworlds (transfer.tabular)."""
+"""The paper's claims, checked exactly on gridworlds (transfer.learners.tabular)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from transfer.tabular import (
+from transfer.learners.tabular import (
     LinearReward,
     causal_entropy,
     gradient,

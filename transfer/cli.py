@@ -10,6 +10,7 @@ import sys
 from typing import NoReturn
 
 import envs
+from transfer.errors import TransferError
 
 
 class UsageError(Exception):
@@ -35,15 +36,13 @@ def env_name(value: str) -> str:
 
 
 def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse, call ``main(args)``, and turn ``UsageError`` and the experiments' library errors
-    into a one-line exit 2."""
+    """Parse, call ``main(args)``, and turn ``UsageError`` and the library's errors
+    (``TransferError``) into a one-line exit 2."""
     args = parser.parse_args(argv)
     args.prog = parser.prog
-    from transfer.experiments.config import ExperimentError  # library errors of the experiments
-
     try:
         return main(args) or 0
-    except (UsageError, ExperimentError) as error:
+    except (UsageError, TransferError) as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

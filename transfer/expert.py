@@ -27,8 +27,8 @@ from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
-from transfer.rollouts import collect, evaluate
-from transfer.sac import SAC, SACConfig
+from transfer.common.rollouts import collect, evaluate
+from transfer.rl.sac import SAC, SACConfig
 
 
 def build_parser() -> ArgumentParser:

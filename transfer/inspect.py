@@ -20,11 +20,11 @@ from tqdm import tqdm
 import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
-from transfer.agreement import STAGE_LABELS, run_rewards, stage_policies
+from transfer.analysis.agreement import STAGE_LABELS, run_rewards, stage_policies
 from transfer.analysis.attribution import GROUPS, attribute, markdown
 from transfer.cli import ArgumentParser, UsageError, run
+from transfer.common.rollouts import Demonstrations, rollout
 from transfer.experiments.config import DEFAULT_DEMOS
-from transfer.rollouts import Demonstrations, rollout
 
 
 def run_states(

@@ -22,14 +22,14 @@ import torch
 
 from rewards import storage
 from rewards.registry import Registry
-from transfer.agreement import score, step_correlation
+from transfer.analysis.agreement import score, step_correlation
 from transfer.cli import ArgumentParser, UsageError, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
+from transfer.common.rollouts import Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
-from transfer.ml_irl import MLIRL, MLIRLConfig
-from transfer.rollouts import Demonstrations
+from transfer.learners.ml_irl import MLIRL, MLIRLConfig
 
 
 def build_parser() -> ArgumentParser:

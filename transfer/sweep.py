@@ -58,12 +58,13 @@ from typing import Any
 
 from rewards import storage
 from transfer.cli import ArgumentParser, UsageError, run
+from transfer.errors import TransferError
 
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
 SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
 
 
-class SweepError(ValueError):
+class SweepError(TransferError):
     """A spec or a sweep folder that cannot be run."""
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from envs.ant import FEATURE_SETS
 from rewards import storage
 from transfer.analysis.stats import RatioSummary, ratio_summary
+from transfer.errors import TransferError
 
 #: The stages that each kind of run is read out from, with their labels; the first is the headline.
 READOUTS = {
@@ -33,7 +34,7 @@ NOT_LEARNING = {"ml_irl.deterministic_eval_episodes", "schedule.irl_record_every
                 *(f"{p}.{k}" for p in ("sac", "ml_irl.sac") for k in ("compile", "device", "flush_denormals"))}  # fmt: skip
 
 
-class TableError(ValueError):
+class TableError(TransferError):
     """A folder that is not a finished transfer run."""
 
 

@@ -15,14 +15,15 @@ from typing import Any
 import assets
 import envs
 from envs.ant import FEATURE_SETS, TORSO_INDICES
-from transfer.ml_irl import MLIRLConfig
-from transfer.sac import SACConfig
+from transfer.errors import TransferError
+from transfer.learners.ml_irl import MLIRLConfig
+from transfer.rl.sac import SACConfig
 
 #: The environments whose observations have the ants' 111 named entries.
 ANTS = {"transfer/CustomAnt-v0", "transfer/DisabledAnt-v0"}
 
 
-class ExperimentError(ValueError):
+class ExperimentError(TransferError):
     """Input an experiment cannot run with: demonstrations, rewards or settings that do not fit.
     The command line turns it into a one-line error (exit code 2)."""
 

@@ -19,9 +19,9 @@ from typing import Any
 
 from rewards import storage
 from transfer.common.metrics import write_jsonl
+from transfer.common.rollouts import Demonstrations
 from transfer.experiments.config import ExperimentError, PipelineConfig
 from transfer.recording.mcap_files import McapFormatError, read_demonstrations
-from transfer.rollouts import Demonstrations
 
 
 def load_demos(path: str, episodes: int | None = None) -> Demonstrations:

@@ -16,8 +16,8 @@ from envs.ant import FEATURE_SETS, OBSERVATION_NAMES, TORSO_INDICES, TORSO_TEXT
 from rewards import storage
 from rewards.registry import project_commit
 from transfer import __version__
-from transfer.agreement import markdown as agreement_markdown
-from transfer.agreement import run_agreement
+from transfer.analysis.agreement import markdown as agreement_markdown
+from transfer.analysis.agreement import run_agreement
 from transfer.analysis.stats import ratio_summary
 from transfer.experiments.config import MODES, PAPER_TABLE_2
 from transfer.experiments.folders import Run

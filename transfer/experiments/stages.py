@@ -27,11 +27,12 @@ from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
-from transfer.agreement import save_policies
+from transfer.analysis.agreement import save_policies
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.rollouts import Demonstrations, evaluate
 from transfer.experiments.config import ExperimentError
 from transfer.experiments.folders import Run
-from transfer.ml_irl import MLIRL
+from transfer.learners.ml_irl import MLIRL
 from transfer.recording.heatmaps import (
     APP_ID,
     DEFAULT_PAIRS,
@@ -42,8 +43,7 @@ from transfer.recording.heatmaps import (
     save_png,
 )
 from transfer.recording.mcap_files import TrajectoryWriter
-from transfer.rollouts import Demonstrations, evaluate
-from transfer.sac import SAC
+from transfer.rl.sac import SAC
 
 
 def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:

@@ -17,9 +17,10 @@ import rerun.blueprint as rrb
 import torch
 
 from envs.ant import OBSERVATION_NAMES
+from transfer.errors import TransferError
 
 
-class UnknownFeatureError(ValueError):
+class UnknownFeatureError(TransferError):
     """A state feature that is neither an index nor a name in ``OBSERVATION_NAMES``."""
 
 

@@ -23,14 +23,15 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.writer import Writer
 
 from rewards import __version__
+from transfer.common.rollouts import Demonstrations
+from transfer.errors import TransferError
 from transfer.recording import messages
-from transfer.rollouts import Demonstrations
 
 STEP_TOPIC, TF_TOPIC, GEOMETRY_TOPIC = "/step", "/tf", "/robot_geometry"
 GEOM_TYPES = {0: "plane", 2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box"}
 
 
-class McapFormatError(ValueError):
+class McapFormatError(TransferError):
     """A truncated MCAP file, or one that this platform did not write."""
 
 

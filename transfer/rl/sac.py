@@ -44,11 +44,11 @@ from tqdm import tqdm
 
 import envs
 from rewards import storage
-from transfer.common import native
-from transfer.common.buffers import Batch, ReplayBuffer
-from transfer.common.networks import FlatMLP, MLPSpec, forward, matmul
-from transfer.common.optim import FlatAdam
-from transfer.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, TanhGaussianSample, squash
+from transfer.rl import native
+from transfer.rl.buffers import Batch, ReplayBuffer
+from transfer.rl.networks import FlatMLP, MLPSpec, forward, matmul
+from transfer.rl.optim import FlatAdam
+from transfer.rl.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, TanhGaussianSample, squash
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""

@@ -72,7 +72,7 @@ class FlatMLP:
         (count, batch, hidden[0]); returns the output and each of these layers' inputs.
 
         The first layer is left to the caller, who may share its product between networks
-        that read the same input (see ``transfer.sac``)."""
+        that read the same input (see ``transfer.rl.sac``)."""
         inputs, x = [], pre
         for weight, bias in self.views[1:]:
             x = torch.relu(x)

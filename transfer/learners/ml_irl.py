@@ -45,10 +45,10 @@ from tqdm import tqdm
 from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry, project_commit
-from transfer.agreement import step_correlation
-from transfer.common.buffers import Batch
-from transfer.rollouts import Demonstrations, collect, evaluate
-from transfer.sac import SAC, SACConfig
+from transfer.analysis.agreement import step_correlation
+from transfer.common.rollouts import Demonstrations, collect, evaluate
+from transfer.rl.buffers import Batch
+from transfer.rl.sac import SAC, SACConfig
 
 
 @dataclass

@@ -1,0 +1,1 @@
+"""The learners: each method in its own file on the shared SAC (``transfer.rl``)."""
