@@ -53,9 +53,9 @@ def filled_agent(members: int):
 
 def learned_reward(members: int):
     from rewards import nets
-    from transfer.learners.ml_irl import MLIRLConfig
+    from transfer.learners.base import LearnerConfig
 
-    cfg = MLIRLConfig()
+    cfg = LearnerConfig()
     spec = nets.RewardSpec(
         inputs="state", obs_dim=111, act_dim=8, hidden=cfg.reward_hidden, clamp=cfg.reward_clamp
     )

@@ -38,9 +38,9 @@ def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_wors
 
 
 def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 1, 2), budget="quick",
-             **ml_irl) -> Path:  # fmt: skip
+             **learner) -> Path:  # fmt: skip
     config = default_config(kind, budget, seeds=list(seeds))
-    config.ml_irl = dataclasses.replace(config.ml_irl, **ml_irl)
+    config.learner = dataclasses.replace(config.learner, **learner)
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(json.dumps(dataclasses.asdict(config)))
     for stage, final in finals.items():
@@ -57,7 +57,7 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
     data = fake_run(tmp_path / "data", "data_transfer", {"1_ml_irl_destination": [200, 100, 300],
                     "2_sac_true_reward": [400, 350, 400], "3_sac_learned_reward": [380, 300, 400]})  # fmt: skip
     (row,) = run_rows(reward)
-    assert row.changes == "ml_irl.obs_indices=all"  # the ants' default is the torso's state
+    assert row.changes == "learner.obs_indices=all"  # the ants' default is the torso's state
     assert row.summary.ratio == pytest.approx(750 / 1150) and row.summary.worst_seed == 2
     assert row.kendall_tau == pytest.approx(0.75)  # NaN taus left out
     rows = run_rows(data)
@@ -128,7 +128,7 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     from transfer.experiments import report
 
     quick = default_config("reward_transfer", "quick", seeds=[0, 1, 2])
-    quick.ml_irl = dataclasses.replace(quick.ml_irl, obs_indices=TORSO_INDICES)
+    quick.learner = dataclasses.replace(quick.learner, obs_indices=TORSO_INDICES)
     paper = fake_run(tmp_path / "paper", "reward_transfer", {"2_sac_learned_reward": [380.0, 300.0, 390.0],
                      "3_sac_true_reward": [400.0, 350.0, 400.0]}, seeds=(100, 101, 102), budget="paper",
                      obs_indices=TORSO_INDICES)  # fmt: skip
@@ -140,5 +140,5 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     note = report.paper_budget_note(quick)
     assert "the `paper` budget gave 0.93, 95% CI [" in note and "seeds 100, 101, 102" in note
     every_entry = default_config("reward_transfer", "quick")
-    every_entry.ml_irl.obs_indices = None
+    every_entry.learner.obs_indices = None
     assert "no paper-budget run with these settings" in report.paper_budget_note(every_entry)

@@ -9,7 +9,8 @@ import torch
 from rewards.registry import Registry
 from transfer.analysis.agreement import score, step_correlation
 from transfer.common.rollouts import Demonstrations, collect
-from transfer.learners.ml_irl import MLIRL, MLIRLConfig
+from transfer.learners.base import LearnerConfig
+from transfer.learners.ml_irl import MLIRL
 from transfer.rl.sac import SAC, SACConfig
 
 
@@ -22,15 +23,15 @@ def demos() -> Demonstrations:
     return collect(expert.policy(0), "Pendulum-v1", episodes=4, seed=0)
 
 
-def config(**overrides) -> MLIRLConfig:
+def config(**overrides) -> LearnerConfig:
     sac = SACConfig(learning_starts=200, buffer_size=10_000, batch_size=128, compile=False)
-    return MLIRLConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (32, 32), "reward_lr": 3e-3, "sac": sac,
+    return LearnerConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (32, 32), "reward_lr": 3e-3, "sac": sac,
                           **overrides})  # fmt: skip
 
 
 def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert demos.returns.mean() > -400  # a real expert
-    learner = MLIRL("Pendulum-v1", demos, [0, 1], config(deterministic_eval_episodes=1))
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
     history = []
     learner.learn(8, log=history.append)
     # The learned reward ranks expert states above those of a random policy, for every member.
@@ -48,7 +49,6 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert (on_expert > on_random + 0.1).all(), (on_expert, on_random)
     assert history[0]["reward_expert"] != history[-1]["reward_expert"]
     for record in history:
-        assert len(record["agent_true_return_deterministic"]) == 2
         assert set(record) >= {"reward_loss", "reward_expert", "reward_agent", "agent_true_return",
                                "learned_true_correlation", "env_steps_per_s"}  # fmt: skip
     held_out = score(
@@ -152,11 +152,11 @@ def test_standardized_export_has_zero_mean_unit_std_on_the_last_gradients_states
 
 
 def test_exported_reward_names_the_code_it_was_trained_with(demos, tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr("transfer.learners.ml_irl.project_commit", lambda: "a" * 40)
+    monkeypatch.setattr("transfer.learners.base.project_commit", lambda: "a" * 40)
     learner = MLIRL("Pendulum-v1", demos, [3], config()).learn(1)
     learner.save(tmp_path / "ckpt")
     monkeypatch.setattr(
-        "transfer.learners.ml_irl.project_commit", lambda: "b" * 40
+        "transfer.learners.base.project_commit", lambda: "b" * 40
     )  # resumed on newer code
     resumed = MLIRL.load(tmp_path / "ckpt", demos).learn(1)
     metadata = resumed.export(Registry(tmp_path / "registry"), "pendulum_ml_irl").metadata

@@ -65,7 +65,7 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
         assert metadata["algorithm"] == "ml_irl"
         assert metadata["config"]["demonstrations"]["episodes"] == 1  # --demo-episodes' default
     lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    assert any(line.get("event") == "ml_irl" for line in lines)
+    assert any(line.get("event") == "learner" and line["method"] == "ml_irl" for line in lines)
     assert any(line.get("event") == "evaluation" for line in lines)
     return results
 
@@ -236,6 +236,64 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     assert "SAC retrained on the learned reward" in (tmp_path / "run" / "report.md").read_text()
 
 
+def test_other_methods_run_in_both_pipelines_and_the_destination_sac_trains_on_their_reward(
+    tmp_path, registry_env, monkeypatch
+) -> None:
+    from transfer import data, reward
+    from transfer.cli import run
+    from transfer.rl.sac import SAC
+
+    trained_on = []  # (env, the reward_fn's rewards of the first stored transitions) per SAC phase
+    learn = SAC.learn
+
+    def spy(self, steps, reward_fn=None, **kwargs):
+        result = learn(self, steps, reward_fn, **kwargs)
+        trained_on.append((self.env_id, reward_fn))
+        return result
+
+    monkeypatch.setattr(SAC, "learn", spy)
+    argv = [
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "--no-progress",
+        "--set",
+        "schedule.transfer_steps=600",
+    ]
+    assert (
+        run(
+            reward.main,
+            reward.build_parser(),
+            [*argv, "--method", "airl", "--out", str(tmp_path / "airl")],
+        )
+        == 0
+    )
+    refs = json.loads((tmp_path / "airl" / "rewards.json").read_text())["rewards"]
+    artifact = Registry().load(refs[0])
+    assert artifact.metadata["algorithm"] == "airl"
+    assert (tmp_path / "airl" / "stages" / "1_airl_source" / "done.json").is_file()
+    destination = [
+        fn for env, fn in trained_on if env == "transfer/DisabledAnt-v0" and fn is not None
+    ]
+    assert destination, "the destination SAC never trained on a learned reward"
+    assert "AIRL in custom_ant" in (tmp_path / "airl" / "report.md").read_text()
+    # BC: a policy only, so data transfer, and reward transfer refuses it in one line
+    assert (
+        run(
+            data.main, data.build_parser(), [*argv, "--method", "bc", "--out", str(tmp_path / "bc")]
+        )
+        == 0
+    )
+    results = json.loads((tmp_path / "bc" / "results.json").read_text())
+    assert list(results["results"]) == ["BC agent"]
+    assert (tmp_path / "bc" / "stages" / "1_bc_destination" / "policies").is_dir()
+    refused = command(
+        "transfer.reward", "--method", "bc", "--out", str(tmp_path / "x"), env=registry_env
+    )
+    assert refused.returncode == 2 and "learns no reward" in refused.stderr
+
+
 def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:
     run_dir = tmp_path / "run"
     args = [
@@ -283,7 +341,7 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         assert Registry().versions(name) == [1]
 
 
-def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
+def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve
     from transfer.experiments.config import config_from_json
@@ -291,11 +349,11 @@ def test_schedule_overrides_reach_ml_irl(tmp_path) -> None:
     args = data.build_parser().parse_args(["--set", "schedule.irl_iterations=7", "--set", "schedule.sac_steps=900",
                                            "--out", str(tmp_path / "run")])  # fmt: skip
     config, run_dir = resolve(args, "data_transfer")
-    assert (config.ml_irl.iterations, config.ml_irl.sac_steps) == (7, 900)
-    assert config.ml_irl.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
+    assert (config.learner.iterations, config.learner.sac_steps) == (7, 900)
+    assert config.learner.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
     assert config.demo_episodes == 1  # the paper's single expert trajectory
     saved = config_from_json(json.loads((run_dir / "config.json").read_text()))
-    assert (saved.ml_irl.iterations, saved.schedule.irl_iterations) == (7, 7)
+    assert (saved.learner.iterations, saved.schedule.irl_iterations) == (7, 7)
 
 
 def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
@@ -327,11 +385,11 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("transfer.reward", "--demos", str(tmp_path / "missing.safetensors")), "no such file"),
         (("transfer.reward", "--resume", str(tmp_path)), "not a run folder"),
         (
-            ("transfer.reward", "--set", "ml_irl.nope=1", "--out", str(tmp_path / "x")),
+            ("transfer.reward", "--set", "learner.nope=1", "--out", str(tmp_path / "x")),
             "no setting 'nope'",
         ),
         (
-            ("transfer.data", "--set", "ml_irl.iterations=5", "--out", str(tmp_path / "x")),
+            ("transfer.data", "--set", "learner.iterations=5", "--out", str(tmp_path / "x")),
             "set schedule.irl_iterations",
         ),
         (

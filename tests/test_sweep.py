@@ -44,28 +44,29 @@ def registry_env(tmp_path):
 
 def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
     spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1],
-                       "set": {"sac.batch_size": 128}, "grid": {"ml_irl.obs_indices": ["all", "torso"]},
-                       "variants": [{"name": "fresh", "set": {"ml_irl.agent_samples": "fresh"}},
+                       "set": {"sac.batch_size": 128}, "grid": {"learner.obs_indices": ["all", "torso"]},
+                       "variants": [{"name": "fresh", "set": {"learner.agent_samples": "fresh"}},
                                     {"name": "plain", "set": {}}]})  # fmt: skip
     cells = spec.cells()
     assert len(cells) == 2 * 2 * 2 * 2
     assert cells[0].name == "reward-fresh_obs_indices=all-seed0"
     assert cells[0].overrides == {
         "sac.batch_size": 128,
-        "ml_irl.agent_samples": "fresh",
-        "ml_irl.obs_indices": "all",
+        "learner.agent_samples": "fresh",
+        "learner.obs_indices": "all",
     }
     command = cells[0].command(Path("/tmp/x"), "smoke")
     assert (
-        command[1:4] == ["-m", "transfer.reward", "--seeds"] and "ml_irl.obs_indices=all" in command
+        command[1:4] == ["-m", "transfer.reward", "--seeds"]
+        and "learner.obs_indices=all" in command
     )
-    for bad, message in (({"grid": {"ml_irl.nope": [1]}}, "no setting 'nope'"),
+    for bad, message in (({"grid": {"learner.nope": [1]}}, "no setting 'nope'"),
                          ({"population": "yes"}, "population is true or false"),
                          ({"experiments": ["data"], "variants": [{"name": "v", "set": {}, "experiments": ["reward"]}]},
                           "its experiments must be some of"),
-                         ({"set": {"ml_irl.obs_indices": "legs"}}, "one of no_contacts, torso"),
+                         ({"set": {"learner.obs_indices": "legs"}}, "one of no_contacts, torso"),
                          ({"experiments": ["both"]}, "experiments must be some of"),
-                         ({"set": {"ml_irl.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
+                         ({"set": {"learner.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
         with pytest.raises(SweepError, match=message):
             parse_spec(bad)
 
@@ -74,7 +75,7 @@ def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_i
     None
 ):
     spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1, 5],
-                       "population": True, "grid": {"ml_irl.obs_indices": ["all", "torso"]}})  # fmt: skip
+                       "population": True, "grid": {"learner.obs_indices": ["all", "torso"]}})  # fmt: skip
     cells = spec.cells()
     assert [c.name for c in cells[:2]] == [
         "reward-obs_indices=all-seeds0+1+5",
@@ -89,7 +90,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     tmp_path, ray_address, registry_env
 ) -> None:
     result = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
-                   "ml_irl.obs_indices=all,torso", "--out", str(tmp_path / "sweep"), "--address", ray_address,
+                   "learner.obs_indices=all,torso", "--out", str(tmp_path / "sweep"), "--address", ray_address,
                    "--no-progress", env=registry_env, timeout=600)  # fmt: skip
     assert result.returncode == 0, result.stderr
     folder = tmp_path / "sweep"
@@ -107,14 +108,14 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         ).is_file()
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
-    assert "`ml_irl.obs_indices=all`" in report and "`defaults`" in report  # torso: the default
+    assert "`learner.obs_indices=all`" in report and "`defaults`" in report  # torso: the default
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
     status = sweep("status", str(folder), env=registry_env)
     assert status.stdout.startswith("2 done, 0 running") and "of the ground truth" in status.stdout
     # The rewards went to the registry this shell names, although the Ray workers were started elsewhere.
     assert (tmp_path / "registry" / "data_transfer-DisabledAnt-v0-seed0").is_dir()
     again = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
-                  "ml_irl.obs_indices=all,torso", "--out", str(folder), "--address", ray_address,
+                  "learner.obs_indices=all,torso", "--out", str(folder), "--address", ray_address,
                   "--no-progress", env=registry_env, timeout=120)  # fmt: skip
     assert again.returncode == 0 and "2 of 2 runs finished" in again.stdout  # nothing run twice
     other = sweep("run", "--experiments", "reward", "--out", str(folder), env=registry_env)
@@ -162,7 +163,7 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     (tmp_path / "bad.toml").write_text("budget = [")
     for args, message in ((("run", str(tmp_path / "missing.toml")), "no such sweep spec"),
                           (("run", str(tmp_path / "bad.toml")), "not TOML"),
-                          (("run", "--grid", "ml_irl.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
+                          (("run", "--grid", "learner.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
                           (("status", str(tmp_path)), "not a sweep folder")):  # fmt: skip
         result = sweep(*args, env=registry_env)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)

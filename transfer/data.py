@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import sys
 
-from transfer.analysis.table import READOUTS
 from transfer.cli import ArgumentParser, run
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
-from transfer.experiments.stages import ground_truth, load_rewards, ml_irl_stage, train_and_evaluate
+from transfer.experiments.stages import (
+    ground_truth,
+    learner_stage,
+    load_rewards,
+    train_and_evaluate,
+)
+from transfer.methods import METHOD_LABELS, readouts
 
 
 def build_parser() -> ArgumentParser:
@@ -34,25 +39,26 @@ def main(args) -> int:
     torch.set_num_threads(config.threads)
     pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)
     pipeline.say(
-        f"data transfer {config.src} demos -> ML-IRL in {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
+        f"data transfer {config.src} demos -> {METHOD_LABELS[config.method]} in {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
     )
-    learned = ml_irl_stage(
+    learned = learner_stage(
         pipeline,
-        "1_ml_irl_destination",
+        f"1_{config.method}_destination",
         config.dst,
         load_demos(config.demos, config.demo_episodes),
         evaluate_env=config.dst,
     )
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
-    labels = READOUTS["data_transfer"]
-    readouts = {labels["ml_irl_destination"]: learned}
-    if config.retrain:
+    labels = readouts("data_transfer", config.method)
+    outcomes = {labels[f"{config.method}_destination"]: learned}
+    if config.retrain and learned["rewards"]:
         rewards = load_rewards(learned["rewards"], config.dst)
-        readouts[labels["sac_learned_reward"]] = train_and_evaluate(
+        outcomes[labels["sac_learned_reward"]] = train_and_evaluate(
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )
-    write_report(pipeline, f"state-only ML-IRL in {config.dst} on {config.src} demonstrations, rewards "
-                 f"{', '.join(learned['rewards'])}", readouts, baseline, {"rewards": learned["rewards"]})  # fmt: skip
+    rewards_text = f", rewards {', '.join(learned['rewards'])}" if learned["rewards"] else ""
+    write_report(pipeline, f"{METHOD_LABELS[config.method]} in {config.dst} on {config.src} demonstrations"
+                 f"{rewards_text}", outcomes, baseline, {"rewards": learned["rewards"]})  # fmt: skip
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0

@@ -20,11 +20,12 @@ from tqdm import tqdm
 import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
-from transfer.analysis.agreement import STAGE_LABELS, run_rewards, stage_policies
+from transfer.analysis.agreement import run_rewards, stage_policies
 from transfer.analysis.attribution import GROUPS, attribute, markdown
 from transfer.cli import ArgumentParser, UsageError, run
 from transfer.common.rollouts import Demonstrations, rollout
 from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.methods import stage_label
 
 
 def run_states(
@@ -35,7 +36,7 @@ def run_states(
     states = {}
     for stage in tqdm(sorted((run_dir / "stages").glob("*")), desc="playing policies", unit="stage",
                       disable=not progress):  # fmt: skip
-        label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
+        label = stage_label(stage.name.split("_", 1)[-1])
         if label is None or not (stage / "done.json").exists():
             continue
         policies = stage_policies(stage, config["seeds"], run_dir.parent / "baselines")

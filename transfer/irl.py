@@ -1,6 +1,6 @@
-"""Learn a reward with ML-IRL in one environment and export it to the reward registry.
+"""Learn a reward (ML-IRL by default) in one environment and export it to the reward registry.
 
-``python -m transfer.irl --env custom_ant --iterations 40 --out DIR`` runs ML-IRL on the
+``python -m transfer.irl --env custom_ant --iterations 40 --out DIR`` runs the method on the
 demonstrations (the shipped Custom-Ant expert by default), exports each seed's reward to the
 registry, and measures how well it agrees with the true reward on held-out states: fresh
 rollouts of the final agent policy, never used for training (Pearson correlation of learned and
@@ -29,7 +29,8 @@ from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
-from transfer.learners.ml_irl import MLIRL, MLIRLConfig
+from transfer.learners import METHODS, RewardLearner
+from transfer.learners.base import LearnerConfig
 
 
 def build_parser() -> ArgumentParser:
@@ -64,7 +65,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--inputs", choices=["state", "state_action"], default="state", help="r(s) or r(s, a)"
     )
-    parser.add_argument("--name", default=None, help="registry name (default: ml_irl-ENV-seedS)")
+    parser.add_argument("--method", choices=[m for m in METHODS if METHODS[m].learns_reward],
+                        default="ml_irl", help="the reward learner")  # fmt: skip
+    parser.add_argument("--name", default=None, help="registry name (default: METHOD-ENV-seedS)")
     parser.add_argument(
         "--held-out-episodes", type=int, default=5, help="fresh agent episodes for the correlation"
     )
@@ -108,21 +111,24 @@ def main(args) -> int:
     latest = latest_checkpoint(out / "checkpoints")
     demos = expert_dataset(args, resuming=latest is not None)
     if latest is not None:
-        learner = MLIRL.load(latest, demos)
+        try:
+            learner = METHODS[args.method].load(latest, demos)
+        except ValueError as error:  # a checkpoint of another method
+            raise UsageError(str(error)) from None
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
-        config = MLIRLConfig(iterations=args.iterations, sac_steps=args.sac_steps, reward_inputs=args.inputs,
+        config = LearnerConfig(iterations=args.iterations, sac_steps=args.sac_steps, reward_inputs=args.inputs,
                              agent_episodes=max(1, min(5, args.sac_steps // 500)))  # fmt: skip
         config.sac.compile = not args.eager
         try:
-            learner = MLIRL(args.env, demos, args.seeds, config)
+            learner = METHODS[args.method](args.env, demos, args.seeds, config)
         except ValueError as error:
             raise UsageError(str(error)) from None
     log = write_jsonl(out / "metrics.jsonl")
     started = time.time()
 
-    def after(learner: MLIRL, metrics) -> None:
-        log({"event": "ml_irl", **metrics})
+    def after(learner: RewardLearner, metrics) -> None:
+        log({"event": "learner", "method": args.method, **metrics})
         if learner.iteration % 10 == 0 or learner.iteration == args.iterations:
             write_checkpoint(out / "checkpoints", f"iteration-{learner.iteration}", learner.save)
 
@@ -137,7 +143,7 @@ def main(args) -> int:
                        episodes=args.held_out_episodes, seed=5_000_000)  # fmt: skip
         held_out = {"correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
                     "states": len(scores.true_rewards)}  # fmt: skip
-        name = args.name or f"ml_irl-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
+        name = args.name or f"{args.method}-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
         artifact = learner.export(
             registry, name, member=member, metrics={"held_out_correlation": held_out["correlation"]}
         )

@@ -20,12 +20,17 @@ from __future__ import annotations
 
 import sys
 
-from transfer.analysis.table import READOUTS
-from transfer.cli import ArgumentParser, run
+from transfer.cli import ArgumentParser, UsageError, run
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
-from transfer.experiments.stages import ground_truth, load_rewards, ml_irl_stage, train_and_evaluate
+from transfer.experiments.stages import (
+    ground_truth,
+    learner_stage,
+    load_rewards,
+    train_and_evaluate,
+)
+from transfer.methods import METHOD_LABELS, POLICY_ONLY, readouts
 
 
 def build_parser() -> ArgumentParser:
@@ -45,6 +50,10 @@ def main(args) -> int:
             args.reward, args.dst
         )  # refuse an unusable reward before creating the run folder
     config, run_dir = resolve(args, "reward_transfer")
+    if config.method in POLICY_ONLY and not config.reward:
+        raise UsageError(
+            f"--method {config.method} learns no reward: it runs in data transfer only"
+        )
     torch.set_num_threads(config.threads)
     pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)
     pipeline.say(
@@ -55,27 +64,28 @@ def main(args) -> int:
         refs = refs * len(config.seeds) if len(refs) == 1 else refs
         method = f"registry reward(s) {', '.join(refs)}"
     else:
-        if config.ml_irl.reward_inputs != "state":
+        if config.learner.reward_inputs != "state":
             pipeline.say("note: a state-action reward is being transferred")
-        learned = ml_irl_stage(
+        learned = learner_stage(
             pipeline,
-            "1_ml_irl_source",
+            f"1_{config.method}_source",
             config.src,
             load_demos(config.demos, config.demo_episodes),
             evaluate_env=None,
         )
         refs = learned["rewards"]
-        method = f"state-only ML-IRL in {config.src}, rewards {', '.join(refs)}"
+        method = f"{METHOD_LABELS[config.method]} in {config.src}, rewards {', '.join(refs)}"
     rewards = load_rewards(refs, config.dst)
     transfer = train_and_evaluate(pipeline, "2_sac_learned_reward", config.dst, rewards)
-    readouts = {READOUTS["reward_transfer"]["sac_learned_reward"]: transfer}
+    labels = readouts("reward_transfer", config.method)
+    outcomes = {labels["sac_learned_reward"]: transfer}
     baseline = ground_truth(pipeline, "3_sac_true_reward", config.dst)
     if config.oracle and not config.reward:
         oracle = load_rewards(learned["oracle_rewards"], config.dst)
-        readouts[READOUTS["reward_transfer"]["sac_oracle_reward"]] = train_and_evaluate(
+        outcomes[labels["sac_oracle_reward"]] = train_and_evaluate(
             pipeline, "4_sac_oracle_reward", config.dst, oracle
         )
-    results = write_report(pipeline, method, readouts, baseline, {"rewards": refs})
+    results = write_report(pipeline, method, outcomes, baseline, {"rewards": refs})
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0 if results else 1

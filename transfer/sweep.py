@@ -3,7 +3,7 @@
 
     python -m transfer.sweep run SPEC.toml [--out DIR] [--address ADDR]
     python -m transfer.sweep run --experiments reward data --seeds 0 1 --budget quick \\
-        --grid ml_irl.obs_indices=all,torso --out DIR
+        --grid learner.obs_indices=all,torso --out DIR
     python -m transfer.sweep status DIR     cells done, running, failed, pending; last return
     python -m transfer.sweep report DIR     one table per experiment, report.md and report.png
 
@@ -16,14 +16,14 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
     seeds = [0, 1, 2, 3, 4, 5]
     set = {"schedule.eval_episodes" = 20}
     [grid]
-    "ml_irl.obs_indices" = ["all", "torso"]
+    "learner.obs_indices" = ["all", "torso"]
     [[variants]]
     name = "fresh-samples"
-    set = {"ml_irl.agent_samples" = "fresh", "ml_irl.agent_episodes" = 10}
+    set = {"learner.agent_samples" = "fresh", "learner.agent_episodes" = 10}
     [[variants]]
     name = "standardized"
     experiments = ["reward"]      # a variant may run in some of the experiments only
-    set = {"ml_irl.export_standardized" = true}
+    set = {"learner.export_standardized" = true}
 
 ``population = true`` runs all seeds of a setting in one process, as the pipelines' population
 (batched networks, one env per seed): on few cores that costs less per seed than a process per
@@ -362,11 +362,13 @@ def last_return(folder: Path) -> str:
             continue
         if record.get("event") == "evaluation":
             last = f"{record.get('stage', '')} step {record['step']}: {sum(record['deterministic']) / len(record['deterministic']):.1f}"
-        elif record.get("event") == "ml_irl" and not last.startswith("2"):
+        elif (
+            record.get("event") == "learner"
+            and "agent_true_return" in record
+            and not last.startswith("2")
+        ):
             returns = record["agent_true_return"]
-            last = (
-                f"ML-IRL iteration {record['iteration']}: agent {sum(returns) / len(returns):.1f}"
-            )
+            last = f"{record['method']} iteration {record['iteration']}: agent {sum(returns) / len(returns):.1f}"
     return last
 
 

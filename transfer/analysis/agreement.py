@@ -35,20 +35,12 @@ from rewards.registry import Registry, RegistryError, load_folder
 from transfer.common.checkpoint import latest_checkpoint
 from transfer.common.rollouts import PolicyFn, rollout
 from transfer.errors import TransferError
+from transfer.methods import stage_label
 from transfer.rl.policy import Policy
 
 
 class AgreementError(TransferError):
     """A folder that is not a finished transfer run, or has nothing to score."""
-
-
-#: What each pipeline stage's policies are, for stages whose policies act in the destination.
-STAGE_LABELS = {
-    "sac_learned_reward": "SAC on the learned reward",
-    "sac_true_reward": "SAC on the true reward",
-    "sac_oracle_reward": "SAC on the oracle-selected reward",
-    "ml_irl_destination": "ML-IRL agent",
-}
 
 
 @dataclass(frozen=True)
@@ -182,7 +174,7 @@ def run_agreement(
     candidates: list[tuple[str, int | None, PolicyFn]] = []
     notes = []
     for stage in sorted((run_dir / "stages").glob("*")):
-        label = STAGE_LABELS.get(stage.name.split("_", 1)[-1])
+        label = stage_label(stage.name.split("_", 1)[-1])
         if label is None:
             continue
         if not (stage / "done.json").exists():

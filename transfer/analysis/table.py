@@ -20,18 +20,14 @@ from envs.ant import FEATURE_SETS
 from rewards import storage
 from transfer.analysis.stats import RatioSummary, ratio_summary
 from transfer.errors import TransferError
+from transfer.methods import readouts
 
 #: The stages that each kind of run is read out from, with their labels; the first is the headline.
-READOUTS = {
-    "reward_transfer": {"sac_learned_reward": "SAC on the learned reward",
-                        "sac_oracle_reward": "SAC on the oracle-selected reward (picked by true return)"},
-    "data_transfer": {"ml_irl_destination": "ML-IRL agent", "sac_learned_reward": "SAC retrained on the learned reward"},
-}  # fmt: skip
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
 #: Settings that change how a run is observed or computed, not what it learns.
-NOT_LEARNING = {"ml_irl.deterministic_eval_episodes", "schedule.irl_record_every", "schedule.irl_checkpoint_every",
+NOT_LEARNING = {"schedule.irl_record_every", "schedule.irl_checkpoint_every",
                 "schedule.curve_episodes", "schedule.eval_every", "schedule.irl_eval_every",
-                *(f"{p}.{k}" for p in ("sac", "ml_irl.sac") for k in ("compile", "device", "flush_denormals"))}  # fmt: skip
+                *(f"{p}.{k}" for p in ("sac", "learner.sac") for k in ("compile", "device", "flush_denormals"))}  # fmt: skip
 
 
 class TableError(TransferError):
@@ -68,7 +64,7 @@ def encode(value: Any) -> str:
 
 
 def feature_name(indices: list[int] | None) -> str:
-    """A reward's inputs as ``--set ml_irl.obs_indices`` takes them: all, a named set, a list."""
+    """A reward's inputs as ``--set learner.obs_indices`` takes them: all, a named set, a list."""
     if indices is None:
         return "all"
     named = [name for name, members in FEATURE_SETS.items() if list(members) == list(indices)]
@@ -102,7 +98,7 @@ def run_rows(run_dir: Path) -> list[Row]:
     if not (run_dir / "config.json").is_file():
         raise TableError(f"{run_dir}: not a run folder (no config.json)")
     config = storage.read_json(run_dir / "config.json")
-    if config.get("kind") not in READOUTS:
+    if config.get("kind") not in ("reward_transfer", "data_transfer"):
         raise TableError(f"{run_dir}: not a transfer run folder")
     stages = {p.name.split("_", 1)[-1]: p for p in sorted((run_dir / "stages").glob("*_*"))}
     truth = stages.get("sac_true_reward")
@@ -115,7 +111,7 @@ def run_rows(run_dir: Path) -> list[Row]:
     results = run_dir / "results.json"
     commit = storage.read_json(results).get("project_commit") if results.is_file() else None
     rows = []
-    for stage, label in READOUTS[config["kind"]].items():
+    for stage, label in readouts(config["kind"], config["method"]).items():
         if stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
         final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]

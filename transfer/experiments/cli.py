@@ -21,6 +21,7 @@ from transfer.experiments.config import (
     default_config,
 )
 from transfer.experiments.folders import load_demos
+from transfer.methods import METHOD_LABELS
 
 
 def add_common_arguments(parser: ArgumentParser) -> None:
@@ -73,8 +74,10 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         metavar="RUN_DIR",
         help="continue a run from its folder",
     )
+    parser.add_argument("--method", choices=list(METHOD_LABELS), default="ml_irl",
+                        help="the learner (bc: data transfer only)")  # fmt: skip
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override any setting, e.g. ml_irl.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")  # fmt: skip
+                        help="override any setting, e.g. learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")  # fmt: skip
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -108,7 +111,7 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     config = default_config(kind, args.budget, src=args.src, dst=args.dst, seeds=list(args.seeds),
                             demos=str(args.demos), demo_episodes=args.demo_episodes,
                             reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
-                            threads=args.threads)  # fmt: skip
+                            threads=args.threads, method=args.method)  # fmt: skip
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep:
@@ -119,8 +122,8 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
             apply_override(config, key, value)
         except ConfigError as error:
             raise UsageError(str(error)) from None
-    config.ml_irl.iterations = config.schedule.irl_iterations
-    config.ml_irl.sac_steps = config.schedule.sac_steps
+    config.learner.iterations = config.schedule.irl_iterations
+    config.learner.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir

@@ -1,7 +1,7 @@
 """What a transfer run depends on: budgets, the resolved configuration, ``--set`` overrides.
 
 The configuration is saved to ``config.json`` and read back by ``--resume``; a setting is named by
-its dotted path in the nested dataclasses (``ml_irl.reward_lr``, ``sac.batch_size``,
+its dotted path in the nested dataclasses (``learner.reward_lr``, ``sac.batch_size``,
 ``schedule.eval_episodes``), and ``apply_override`` is the one way every command sets one.
 """
 
@@ -15,8 +15,10 @@ from typing import Any
 import assets
 import envs
 from envs.ant import FEATURE_SETS, TORSO_INDICES
+from transfer.common.structs import from_dict
 from transfer.errors import TransferError
-from transfer.learners.ml_irl import MLIRLConfig
+from transfer.learners import METHODS
+from transfer.learners.base import LearnerConfig
 from transfer.rl.sac import SACConfig
 
 #: The environments whose observations have the ants' 111 named entries.
@@ -83,8 +85,8 @@ BUDGETS = {
 
 # ML-IRL settings that come from the schedule, and the schedule setting to change instead.
 SCHEDULED = {
-    "ml_irl.iterations": "schedule.irl_iterations",
-    "ml_irl.sac_steps": "schedule.sac_steps",
+    "learner.iterations": "schedule.irl_iterations",
+    "learner.sac_steps": "schedule.sac_steps",
 }
 
 
@@ -102,7 +104,10 @@ class PipelineConfig:
     # The expert dataset: the first K episodes of ``demos`` (None: all).
     demo_episodes: int | None = 1
     reward: list[str] | None = None  # existing registry reward instead of stage 1 (reward transfer)
-    ml_irl: MLIRLConfig = field(default_factory=MLIRLConfig)
+    method: str = "ml_irl"
+    """the learner: one of ``transfer.learners.METHODS``"""
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """the learner's settings (``learner.reward_lr``, ``learner.sac.batch_size``...)"""
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
     threads: int = 1
     oracle: bool = False
@@ -158,24 +163,22 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
     config = PipelineConfig(
         kind=kind, budget=budget, schedule=dataclasses.replace(BUDGETS[budget]), **fields
     )
+    if config.method not in METHODS:
+        raise ConfigError(f"method {config.method!r}: one of {', '.join(METHODS)}")
     if {envs.resolve_env_id(config.src), envs.resolve_env_id(config.dst)} <= ANTS:
         # The reward reads the root body's state: on the tuning seeds it transfers far better
         # than one of all 111 entries, which pays for the healthy legs' motion (README, Table 2).
-        config.ml_irl.obs_indices = TORSO_INDICES
+        config.learner.obs_indices = TORSO_INDICES
     if budget == "smoke":
-        config.ml_irl.agent_episodes = 1
-        config.ml_irl.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
+        config.learner.agent_episodes = 1
+        if config.method == "f_irl":  # its gradient is a covariance over trajectories
+            config.learner.agent_samples, config.learner.agent_episodes = "fresh", 2
+        config.learner.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
         config.sac = SACConfig(learning_starts=500, buffer_size=20_000, compile=False)
-    config.ml_irl.iterations = config.schedule.irl_iterations
-    config.ml_irl.sac_steps = config.schedule.sac_steps
+    config.learner.iterations = config.schedule.irl_iterations
+    config.learner.sac_steps = config.schedule.sac_steps
     return config
 
 
 def config_from_json(document: dict[str, Any]) -> PipelineConfig:
-    ml = document["ml_irl"]
-    ml_config = MLIRLConfig(**{**ml, "sac": SACConfig(**{**ml["sac"], "hidden": tuple(ml["sac"]["hidden"])}),
-                               "reward_hidden": tuple(ml["reward_hidden"]),
-                               "obs_indices": tuple(ml["obs_indices"]) if ml["obs_indices"] is not None else None})  # fmt: skip
-    document = {"demo_episodes": None, **document}  # runs from before the setting used them all
-    return PipelineConfig(**{**document, "schedule": Budget(**document["schedule"]), "ml_irl": ml_config,
-                             "sac": SACConfig(**{**document["sac"], "hidden": tuple(document["sac"]["hidden"])})})  # fmt: skip
+    return from_dict(PipelineConfig, document)

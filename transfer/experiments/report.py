@@ -32,7 +32,8 @@ def write_report(
 ) -> dict[str, Any]:
     """results.json, report.md (a Table-2-style table with a bootstrap interval over seeds, the
     per-seed values and the reward agreement of ``transfer.agreement``), agreement.json and
-    curves.png. ``readouts`` maps a label to a stage result; the first is the headline."""
+    curves.png. ``readouts`` maps a label to a stage result; the first is the headline. Without
+    learned rewards (``extra["rewards"]`` empty: BC) there is no agreement to compute."""
     cfg = run.config
     summaries = {label: {mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
                          for mode in MODES} for label, result in readouts.items()}  # fmt: skip
@@ -41,11 +42,11 @@ def write_report(
     results = {
         "kind": cfg.kind, "src": envs.resolve_env_id(cfg.src), "dst": envs.resolve_env_id(cfg.dst), "seeds": cfg.seeds,
         "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes,
-        "reward_features": reward_features(cfg.ml_irl.obs_indices),
+        "reward_features": reward_features(cfg.learner.obs_indices),
         "headline": headline,
         "results": {label: {mode: summary.to_json() for mode, summary in by_mode.items()}
                     for label, by_mode in summaries.items()},
-        "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"], "ratio": paper_ratio},
+        "method": cfg.method, "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"], "ratio": paper_ratio},
         "curves": {"ground_truth": baseline["curve"], **{label: r["curve"] for label, r in readouts.items()}},
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
@@ -92,8 +93,9 @@ def write_report(
               f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
     if cfg.budget != "paper":
         lines += ["", paper_budget_note(cfg)]
-    agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
-    lines += ["", agreement_markdown(agreement)]
+    if extra.get("rewards"):  # a policy-only method (BC) has no reward to compare with the true one
+        agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
+        lines += ["", agreement_markdown(agreement)]
     (run.dir / "report.md").write_text("\n".join(lines) + "\n")
     plot_curves(
         run.dir / "curves.png",

@@ -1,4 +1,4 @@
-"""The resumable stages of a transfer run: ML-IRL, SAC in the destination, the ground truth.
+"""The resumable stages of a transfer run: the learner, SAC in the destination, the ground truth.
 
 Each stage checkpoints as it goes (a kill -9 loses at most the work since the last checkpoint),
 is skipped once its ``done.json`` exists, and keeps its final policies in ``policies/``.
@@ -32,7 +32,7 @@ from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import Demonstrations, evaluate
 from transfer.experiments.config import ExperimentError
 from transfer.experiments.folders import Run
-from transfer.learners.ml_irl import MLIRL
+from transfer.learners import METHODS, Learner
 from transfer.recording.heatmaps import (
     APP_ID,
     DEFAULT_PAIRS,
@@ -44,6 +44,10 @@ from transfer.recording.heatmaps import (
 )
 from transfer.recording.mcap_files import TrajectoryWriter
 from transfer.rl.sac import SAC
+
+#: First episode seeds of the evaluations and of the recorded agent episodes: fixed, the same
+#: for every method and run, so that read-outs compare policies on the same starts.
+EVAL_SEED, RECORD_SEED = 1_000_000, 2_000_000
 
 
 def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
@@ -124,7 +128,7 @@ def train_and_evaluate(
                     progress=run.progress, log=lambda r: run.log({"stage": stage, **r}))  # fmt: skip
         final = agent.steps >= schedule.transfer_steps
         episodes = schedule.eval_episodes if final else schedule.curve_episodes
-        point = {"step": agent.steps, **evaluate_members(agent, env, episodes, seed=1_000_000)}
+        point = {"step": agent.steps, **evaluate_members(agent, env, episodes, seed=EVAL_SEED)}
         curve.append(point)
         run.log({"stage": stage, "event": "evaluation", **point})
 
@@ -138,7 +142,7 @@ def train_and_evaluate(
     net = rewards[0] if rewards else None
     with TrajectoryWriter(folder / "final-episode.mcap", agent.env_id, seed=cfg.seeds[0], policy=f"{stage} (deterministic)",
                           steps=agent.steps) as recorder:  # fmt: skip
-        evaluate(agent.policy(0), env, 1, seed=1_000_000, recorder=recorder,
+        evaluate(agent.policy(0), env, 1, seed=EVAL_SEED, recorder=recorder,
                  learned_reward=recorded_reward(net) if net else None)  # fmt: skip
     save_policies(folder / "policies", [agent.policy(m) for m in range(agent.n)], cfg.seeds,
                   env_id=agent.env_id, steps=agent.steps, stage=stage)  # fmt: skip
@@ -181,49 +185,52 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     return result
 
 
-def ml_irl_stage(
+def learner_stage(
     run: Run, stage: str, env: str, demos: Demonstrations, evaluate_env: str | None
 ) -> dict[str, Any]:
-    """ML-IRL in ``env`` on ``demos``; checkpointed every iteration; evaluated in ``evaluate_env``."""
+    """The run's method (``config.method``) in ``env`` on ``demos``; checkpointed; evaluated in
+    ``evaluate_env``; its rewards (for a method that learns one) exported to the registry."""
     if (result := run.done(stage)) is not None:
         run.say(f"{stage}: already done")
         return result
     cfg = run.config
+    method = METHODS[cfg.method]
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
-        learner, curve = MLIRL.load(latest, demos), storage.read_json(latest / "curve.json")
+        learner, curve = method.load(latest, demos), storage.read_json(latest / "curve.json")
         run.say(f"{stage}: resuming at iteration {learner.iteration}")
     else:
         try:
-            learner, curve = MLIRL(env, demos, cfg.seeds, cfg.ml_irl), []
+            learner, curve = method(env, demos, cfg.seeds, cfg.learner), []
         except ValueError as error:  # demonstrations or settings that do not fit the environment
             raise ExperimentError(str(error)) from None
 
     heatmaps = (
-        ant_heatmaps(run, stage, demos) if learner.agent.obs_dim == len(OBSERVATION_NAMES) else None
+        ant_heatmaps(run, stage, demos)
+        if method.learns_reward and learner.agent.obs_dim == len(OBSERVATION_NAMES)
+        else None
     )
 
-    def after(learner: MLIRL, metrics: dict[str, Any]) -> None:
-        run.log({"stage": stage, "event": "ml_irl", **metrics})
-        last = learner.iteration == cfg.ml_irl.iterations
+    def after(learner: Learner, metrics: dict[str, Any]) -> None:
+        run.log({"stage": stage, "event": "learner", "method": cfg.method, **metrics})
+        last = learner.iteration == cfg.learner.iterations
         if heatmaps and (
             learner.iteration % cfg.schedule.irl_eval_every == 0 or last or learner.iteration == 1
         ):
             heatmaps(learner)
-        if (
-            learner.iteration % cfg.schedule.irl_record_every == 0 or last
-        ):  # agent samples, with the learned reward
-            net = learner.reward_net(0)
+        if learner.iteration % cfg.schedule.irl_record_every == 0 or last:
+            # an agent episode, with the learned reward where there is one
+            net = learner.reward_net(0) if method.learns_reward else None
             with TrajectoryWriter(folder / "samples" / f"iteration-{learner.iteration}.mcap", learner.agent.env_id,
-                                  seed=cfg.seeds[0], policy="ml_irl agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
+                                  seed=cfg.seeds[0], policy=f"{cfg.method} agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
                 policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
-                evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=2_000_000, recorder=recorder,
-                         learned_reward=recorded_reward(net))  # fmt: skip
+                evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=RECORD_SEED, recorder=recorder,
+                         learned_reward=recorded_reward(net) if net else None)  # fmt: skip
         if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
             point = {"iteration": learner.iteration, "step": learner.agent.steps,
                      **evaluate_members(learner.agent, evaluate_env,
                                         cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
-                                        seed=1_000_000)}  # fmt: skip
+                                        seed=EVAL_SEED)}  # fmt: skip
             curve.append(point)
             run.log({"stage": stage, "event": "evaluation", **point})
         if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
@@ -235,8 +242,14 @@ def ml_irl_stage(
             write_checkpoint(folder / "checkpoints", f"iteration-{learner.iteration}", write)
 
     learner.learn(
-        cfg.ml_irl.iterations - learner.iteration, progress=run.progress, on_iteration=after
+        cfg.learner.iterations - learner.iteration, progress=run.progress, on_iteration=after
     )
+    policies = [learner.agent.policy(m) for m in range(learner.agent.n)]
+    save_policies(folder / "policies", policies, cfg.seeds, env_id=learner.agent.env_id,
+                  iteration=learner.iteration, stage=stage)  # fmt: skip
+    if not method.learns_reward:
+        return run.finish(stage, {"rewards": [], "oracle_rewards": [], "curve": curve,
+                                  "final": curve[-1] if curve else None})  # fmt: skip
     exported = run.dir / "rewards.json"
     if exported.exists():  # exported before an interruption: do not store the rewards twice
         refs = storage.read_json(exported)["rewards"]
@@ -258,13 +271,11 @@ def ml_irl_stage(
         )
     run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
     oracle_refs = storage.read_json(exported).get("oracle_rewards", [])
-    save_policies(folder / "policies", [learner.agent.policy(m) for m in range(learner.agent.n)], cfg.seeds,
-                  env_id=learner.agent.env_id, iteration=learner.iteration, stage=stage)  # fmt: skip
     return run.finish(stage, {"rewards": refs, "oracle_rewards": oracle_refs, "curve": curve,
                               "final": curve[-1] if curve else None})  # fmt: skip
 
 
-def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL], None]:
+def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learner], None]:
     """Log member 0's reward heatmaps on an ``irl_iteration`` timeline to ``heatmaps*.rrd``."""
     slices = Slices.around(demos.observations, DEFAULT_PAIRS)
     truth = slices.evaluate(state_reward)
@@ -277,16 +288,16 @@ def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[MLIRL
         default_blueprint=blueprint(slices),
     )
 
-    def log(learner: MLIRL) -> None:
+    def log(learner: Learner) -> None:
         rec.set_time("irl_iteration", sequence=learner.iteration)
         learned = slices.evaluate(net_reward(learner.reward_net(0)))
         log_heatmaps(rec, slices, learned, truth)
         rec.flush()
         if (
-            learner.iteration == run.config.ml_irl.iterations
+            learner.iteration == run.config.learner.iterations
         ):  # the final reward, as a picture for the report
             save_png(run.dir / "heatmaps.png", slices, learned, truth,
-                     f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} ML-IRL iterations ({learner.agent.env_id})")  # fmt: skip
+                     f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} {run.config.method} iterations ({learner.agent.env_id})")  # fmt: skip
 
     return log
 

@@ -44,6 +44,20 @@ def squash(
     return TanhGaussianSample(action, log_prob.sum(-1), std, tanh_raw)
 
 
+def log_prob(mean: torch.Tensor, raw_log_std: torch.Tensor, action: torch.Tensor,
+             edge: float = 1e-3) -> torch.Tensor:  # fmt: skip
+    """log pi(action) of the tanh-Gaussian that ``squash`` samples, summed over the action
+    dimension; actions are clipped to [-1 + edge, 1 - edge] first (atanh is infinite at +-1,
+    where a clipped expert's actions often sit)."""
+    tanh_raw = torch.tanh(raw_log_std)
+    log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (tanh_raw + 1)
+    u = torch.atanh(action.clamp(-1 + edge, 1 - edge))
+    noise = (u - mean) / log_std.exp()
+    value = -0.5 * noise.square() - log_std - _HALF_LOG_2PI
+    value = value - 2.0 * (math.log(2.0) - u - torch.nn.functional.softplus(-2.0 * u))
+    return value.sum(-1)
+
+
 @dataclass
 class Policy:
     """One actor evaluated with NumPy: cheap to call on single observations."""

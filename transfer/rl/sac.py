@@ -48,7 +48,14 @@ from transfer.rl import native
 from transfer.rl.buffers import Batch, ReplayBuffer
 from transfer.rl.networks import FlatMLP, MLPSpec, forward, matmul
 from transfer.rl.optim import FlatAdam
-from transfer.rl.policy import LOG_STD_MAX, LOG_STD_MIN, Policy, TanhGaussianSample, squash
+from transfer.rl.policy import (
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    Policy,
+    TanhGaussianSample,
+    log_prob,
+    squash,
+)
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
@@ -208,6 +215,13 @@ class SAC:
             noise
         ).to(self.device)
         return torch.tanh(u).cpu().numpy()
+
+    @torch.no_grad()
+    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """log pi_i(a|s) of every member's current actor: obs (N, B, obs_dim) and actions
+        (N, B, act_dim) in [-1, 1] (as the buffer stores them) -> (N, B)."""
+        mean, raw_log_std = forward(self.actor.views, obs.to(self.device)).chunk(2, dim=-1)
+        return log_prob(mean, raw_log_std, actions.to(self.device)).cpu()
 
     # ----------------------------------------------------------------------------- learning
     def update(self, learned: bool = False) -> dict[str, torch.Tensor]:

@@ -1,0 +1,201 @@
+"""Every learner on the shared SAC: its loss points the right way on hand-made data, it resumes
+bit for bit, and its reward leaves and re-enters the registry unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rewards.registry import Registry
+from transfer.common.rollouts import Demonstrations, collect
+from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL
+from transfer.learners.base import LearnerConfig, Samples
+from transfer.learners.gail import logistic_loss
+from transfer.rl.sac import SACConfig
+
+ENV = "Pendulum-v1"
+
+
+@pytest.fixture(scope="module")
+def demos() -> Demonstrations:
+    """Two episodes of a hand-made swing-up controller: cheap, and far better than chance."""
+    torch.set_num_threads(1)
+
+    def controller(obs: np.ndarray) -> np.ndarray:
+        cos, sin, velocity = obs
+        return np.clip([-2.0 * sin - 0.5 * velocity + 1.5 * np.sign(velocity) * (cos < 0)], -2, 2)
+
+    return collect(controller, ENV, episodes=2, seed=0)
+
+
+def config(**overrides) -> LearnerConfig:
+    sac = SACConfig(
+        learning_starts=200, buffer_size=5_000, batch_size=64, hidden=(32, 32), compile=False
+    )
+    return LearnerConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (16, 16), "reward_lr": 3e-3,
+                            "bc_steps": 5, "sac": sac, **overrides})  # fmt: skip
+
+
+def hand_made_samples(learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor) -> Samples:
+    """Samples on given states (N, E, T, obs_dim), zero actions, the learner's current reward."""
+    act = learner.agent.act_dim
+
+    def zeros(obs: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(*obs.shape[:-1], act)
+
+    return Samples(agent_obs, zeros(agent_obs), torch.zeros(agent_obs.shape[:-1]), expert_obs, zeros(expert_obs),
+                   learner.reward(agent_obs), learner.reward(expert_obs))  # fmt: skip
+
+
+def states(value: float, episodes: int = 2, steps: int = 200) -> torch.Tensor:
+    """(1, episodes, steps, 3) pendulum observations near angle ``value``, slightly spread."""
+    t = torch.linspace(-0.05, 0.05, steps)
+    angle = value + t[None].expand(episodes, -1) + 0.01 * torch.arange(episodes)[:, None]
+    return torch.stack((angle.cos(), angle.sin(), torch.zeros_like(angle)), -1)[None]
+
+
+def reward_gap_after_steps(
+    learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor, steps: int = 20
+) -> tuple[float, float]:
+    """mean r(expert) - mean r(agent) before and after ``steps`` descent steps of the method's loss."""
+
+    def gap() -> float:
+        with torch.no_grad():
+            return float(learner.reward(expert_obs).mean() - learner.reward(agent_obs).mean())
+
+    before = gap()
+    optimizers = [
+        learner.optimizer,
+        *([learner.extra_optimizer] if learner.extra_optimizer else []),
+    ]
+    for _ in range(steps):
+        loss, _ = learner.loss(hand_made_samples(learner, expert_obs, agent_obs))
+        for optimizer in optimizers:
+            optimizer.zero_grad()
+        loss.sum().backward()
+        for optimizer in optimizers:
+            optimizer.step()
+    return before, gap()
+
+
+@pytest.mark.parametrize("method", [MLIRL, GAIL, AIRL])
+def test_the_reward_step_raises_the_reward_of_expert_states_over_agent_states(
+    method, demos
+) -> None:
+    learner = method(ENV, demos, [0], config())
+    before, after = reward_gap_after_steps(learner, states(0.0), states(2.5))
+    assert after > before + 0.05, (before, after)
+
+
+def test_ml_irl_loss_is_mean_agent_return_minus_mean_expert_return(demos) -> None:
+    learner = MLIRL(ENV, demos, [0], config())
+    samples = hand_made_samples(learner, states(0.0), states(2.5))
+    loss, _ = learner.loss(samples)
+    expected = samples.r_agent.sum(-1).mean(-1) - samples.r_expert.sum(-1).mean(-1)
+    torch.testing.assert_close(loss, expected)
+
+
+def test_gail_loss_is_lowest_when_the_discriminator_separates_expert_from_agent() -> None:
+    right = logistic_loss(torch.full((1, 4), 5.0), torch.full((1, 4), -5.0))
+    wrong = logistic_loss(torch.full((1, 4), -5.0), torch.full((1, 4), 5.0))
+    unsure = logistic_loss(torch.zeros(1, 4), torch.zeros(1, 4))
+    assert right < unsure < wrong
+    torch.testing.assert_close(unsure, torch.tensor([2 * np.log(2.0)], dtype=torch.float32))
+
+
+def test_f_irl_raises_the_reward_on_the_trajectory_its_discriminator_finds_expert_like(
+    demos,
+) -> None:
+    """Two agent trajectories: one near the expert's states, one far. With a discriminator
+    trained to tell expert from agent, the covariance step raises the near one's reward."""
+    for divergence in ("fkl", "rkl", "js"):
+        learner = FIRL(ENV, demos, [0], config(divergence=divergence))
+        near, far = states(0.1, episodes=1), states(2.5, episodes=1)
+        agent, expert = torch.cat((near, far), 1), states(0.0)
+        discriminator = learner.extra["discriminator"]
+        optimizer = torch.optim.Adam(discriminator.parameters, lr=1e-2)
+        for _ in range(100):  # the density ratio first: expert (and near) states above far ones
+            optimizer.zero_grad()
+            logistic_loss(discriminator(expert), discriminator(far)).sum().backward()
+            optimizer.step()
+        with torch.no_grad():
+            gap_before = float(learner.reward(near).mean() - learner.reward(far).mean())
+        for _ in range(10):
+            loss, _ = learner.loss(hand_made_samples(learner, expert, agent))
+            learner.optimizer.zero_grad()
+            learner.extra_optimizer.zero_grad()
+            loss.sum().backward()
+            learner.optimizer.step()
+        with torch.no_grad():
+            gap_after = float(learner.reward(near).mean() - learner.reward(far).mean())
+        assert gap_after > gap_before, (divergence, gap_before, gap_after)
+
+
+def test_airl_sac_reward_is_g_plus_the_shaping_difference(demos) -> None:
+    learner = AIRL(ENV, demos, [0], config(shaping_gamma=0.9))
+    obs, next_obs = states(0.3)[:, 0, :5], states(0.6)[:, 0, :5]  # (1, 5, 3)
+    from transfer.rl.buffers import Batch
+
+    batch = Batch(
+        obs, torch.zeros(1, 5, 1), torch.zeros(1, 5), next_obs, torch.tensor([[0.0, 0, 0, 0, 1]])
+    )
+    h = learner.extra["shaping"]
+    with torch.no_grad():
+        expected = (
+            learner.reward(obs) + 0.9 * h(next_obs) * torch.tensor([[1.0, 1, 1, 1, 0]]) - h(obs)
+        )
+        torch.testing.assert_close(learner.relabel(batch), expected)
+    # and AIRL's exported reward is g alone
+    torch.testing.assert_close(learner.exported_net(0)(obs[0]), learner.reward(obs)[0].detach())
+
+
+def test_bc_fits_the_expert_actions(demos) -> None:
+    learner = BC(ENV, demos, [0, 1], config(bc_steps=50, bc_batch_size=128))
+    obs = torch.from_numpy(demos.observations.reshape(1, -1, 3)).float().expand(2, -1, -1)
+    actions = torch.from_numpy(demos.actions.reshape(1, -1, 1)).float().expand(2, -1, -1) / 2.0
+    with torch.no_grad():
+        before = learner.nll(obs, actions)
+    learner.learn(4)
+    with torch.no_grad():
+        after = learner.nll(obs, actions)
+    assert (after < before - 0.5).all(), (before, after)
+    # the policy the pipelines evaluate is the fitted actor
+    policy_action = learner.policy(1)(demos.observations[0, 10], deterministic=True)
+    assert np.isfinite(policy_action).all() and learner.agent.steps == 0
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_resumes_bit_for_bit(name, demos, tmp_path) -> None:
+    method = METHODS[name]
+    overrides = {"agent_samples": "fresh"} if name == "f_irl" else {}
+    learner = method(ENV, demos, [0, 1], config(**overrides)).learn(1)
+    learner.save(tmp_path / "ckpt")
+    straight = learner.learn(1)
+    resumed = method.load(tmp_path / "ckpt", demos).learn(1)
+    assert resumed.iteration == straight.iteration == 2
+    assert torch.equal(resumed.agent.params, straight.agent.params)
+    if method.learns_reward:
+        for a, b in zip(resumed.net.parameters, straight.net.parameters, strict=True):
+            assert torch.equal(a, b)
+        for net in straight.extra:
+            for a, b in zip(
+                resumed.extra[net].parameters, straight.extra[net].parameters, strict=True
+            ):
+                assert torch.equal(a, b)
+    other = next(m for m in METHODS.values() if m is not method)
+    with pytest.raises(ValueError, match=f"a checkpoint of {name}"):
+        other.load(tmp_path / "ckpt", demos)
+
+
+@pytest.mark.parametrize("name", [n for n in sorted(METHODS) if METHODS[n].learns_reward])
+def test_every_reward_round_trips_through_the_registry(name, demos, tmp_path) -> None:
+    method = METHODS[name]
+    overrides = {"agent_samples": "fresh"} if name == "f_irl" else {}
+    learner = method(ENV, demos, [0, 1], config(**overrides)).learn(1)
+    registry = Registry(tmp_path / "registry")
+    ref = learner.export(registry, f"{name}-reward", member=1).ref
+    loaded = registry.load(ref)
+    assert loaded.metadata["algorithm"] == name
+    obs = torch.from_numpy(demos.observations[0]).float()
+    torch.testing.assert_close(loaded.net(obs), learner.exported_net(1)(obs))

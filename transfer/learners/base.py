@@ -1,0 +1,594 @@
+"""What every method that learns a reward around SAC shares, and the protocol every learner keeps.
+
+Each iteration k, for every member (seed) of the population at once:
+
+    Policy update:  pi_{k+1} <- ``sac_steps`` warm-started SAC steps on the method's SAC reward
+                    under theta_k (every stored transition relabelled once per phase, buffer kept).
+    Agent samples:  trajectories tau_A of pi_{k+1}: the last episodes SAC collected, or fresh
+                    rollouts (``agent_samples``).
+    Expert samples: trajectories tau_E drawn from the demonstrations.
+    Reward update:  one Adam step on the method's loss L(theta; tau_E, tau_A) (``RewardLearner.loss``),
+                    plus an optional gradient penalty lambda mean_s ||grad_s r(s)||^2 over the
+                    states of tau_E and tau_A (``reward_grad_penalty``).
+
+A method is its loss (and, for the adversarial ones, the reward SAC trains on and the extra
+networks its loss needs); everything else lives here: the population of reward networks
+r_theta(s) (or r_theta(s, a)), the optional input normalization, what is exported (the last
+iteration's reward, or the mean of its parameters over the last K iterations, optionally
+standardized r' = (r - m) / s over the last gradient's expert and agent states: a learned reward
+has no scale of its own, and the learner that reuses it is not scale-invariant), checkpoints and
+the registry.
+
+For comparison only, each member also keeps its *oracle* reward: theta_k of the iteration whose
+SAC phase reached the best true return. Selecting by the true return is what a user without the
+true reward cannot do; ``exported_net(oracle=True)`` lets a pipeline report it as a labelled
+read-out of its own.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rewards import nets, storage
+from rewards.nets import RewardNet, RewardSpec
+from rewards.registry import Artifact, Registry, project_commit
+from transfer.analysis.agreement import step_correlation
+from transfer.common.rollouts import Demonstrations, collect
+from transfer.common.structs import from_dict
+from transfer.rl.buffers import Batch
+from transfer.rl.policy import Policy
+from transfer.rl.sac import SAC, SACConfig
+
+#: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
+EXPERT_STREAM, FRESH_STREAM = 1, 2
+#: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
+NET_SEED_STRIDE = 7919
+
+
+@dataclass
+class LearnerConfig:
+    """Settings of a learner around SAC; defaults follow ML-IRL's reference configuration."""
+
+    iterations: int = 500
+    """reward updates K"""
+    sac_steps: int = 2_500
+    """env steps (each with ``sac.updates_per_step`` SAC updates) per iteration and learner"""
+    agent_episodes: int = 5
+    """agent trajectories per reward gradient"""
+    agent_samples: str = "replay"
+    """where they come from: 'replay', the last ``agent_episodes`` episodes SAC collected;
+    'fresh', that many new episodes of the updated stochastic policy, kept out of the replay
+    buffer (the ML-IRL reference code draws 10)"""
+    expert_episodes: int = 1
+    """expert trajectories per reward gradient, sampled from the demonstrations"""
+    reward_inputs: str = "state"
+    """'state' for r(s), 'state_action' for r(s, a)"""
+    reward_hidden: tuple[int, ...] = (128, 128)
+    """hidden layers of the reward network (and of a method's extra networks)"""
+    reward_lr: float = 1e-4
+    """Adam step size of the reward (and of a method's extra networks)"""
+    reward_weight_decay: float = 1e-3
+    """L2 penalty of the reward's Adam"""
+    reward_clamp: float | None = 10.0
+    """reward outputs are clamped to [-clamp, clamp]"""
+    reward_grad_penalty: float = 0.0
+    """lambda of the gradient penalty lambda mean_s ||grad_s r(s)||^2 over each gradient's expert
+    and agent states, per member (0: none)"""
+    reward_input_norm: bool = False
+    """feed the reward (x - mean) / std of its entries over the expert's states (entries that the
+    expert holds constant are only shifted)"""
+    export_average: int = 0
+    """export the mean of the reward's parameters over the last K iterations (0: the last one)"""
+    export_standardized: bool = False
+    """export (r - mean) / std, both over the last gradient's expert and agent states"""
+    obs_indices: tuple[int, ...] | None = None
+    """observation entries the reward reads (None: all)"""
+    estimator_discount: float | None = None
+    """ML-IRL: None, the undiscounted estimator (the reference code); a gamma, the paper's eq. (7)"""
+    divergence: str = "fkl"
+    """f-IRL: the f-divergence between state marginals, 'fkl' (the paper's row), 'rkl' or 'js'"""
+    shaping_gamma: float = 0.99
+    """AIRL: gamma of the shaping term gamma h(s') - h(s)"""
+    bc_steps: int = 100
+    """BC: Adam steps per iteration"""
+    bc_batch_size: int = 256
+    """BC: expert (s, a) pairs per step"""
+    sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
+    """the inner SAC (one random episode first, as in the ML-IRL reference)"""
+
+
+@dataclass(frozen=True)
+class Samples:
+    """One reward gradient's data, per member: E_a agent and E_e expert episodes of T steps.
+
+    ``r_agent`` and ``r_expert`` are the current reward on them, differentiable in theta."""
+
+    agent_obs: torch.Tensor  # (N, E_a, T, obs_dim)
+    agent_actions: torch.Tensor  # (N, E_a, T, act_dim), in [-1, 1]
+    agent_true: torch.Tensor  # (N, E_a, T): the true reward
+    expert_obs: torch.Tensor  # (N, E_e, T, obs_dim)
+    expert_actions: torch.Tensor  # (N, E_e, T, act_dim)
+    r_agent: torch.Tensor  # (N, E_a, T)
+    r_expert: torch.Tensor  # (N, E_e, T)
+
+
+class Learner(Protocol):
+    """What the pipelines need of a method: built from an env id, demonstrations, seeds and a
+    config; ``step`` runs one iteration for every member; ``agent`` holds the member policies."""
+
+    method: ClassVar[str]
+    learns_reward: ClassVar[bool]
+    agent: SAC
+    iteration: int
+
+    def step(self) -> dict[str, Any]: ...
+
+    def learn(
+        self, iterations: int, *, log=None, progress: bool = False, on_iteration=None
+    ) -> Learner: ...
+
+    def policy(self, member: int = 0) -> Policy: ...
+
+    def save(self, directory: Path, with_buffer: bool = True) -> None: ...
+
+
+class PopulationNet:
+    """N independent MLPs of one ``RewardSpec`` (one per member), parameters stacked on dim 0."""
+
+    def __init__(self, spec: RewardSpec, seeds: list[int], offset: int) -> None:
+        self.spec = spec
+        per_member = [
+            nets.init_parameters(spec, torch.Generator().manual_seed(s * NET_SEED_STRIDE + offset))
+            for s in seeds
+        ]
+        self.weights = [torch.stack([m[0][i] for m in per_member]).requires_grad_(True)
+                        for i in range(len(per_member[0][0]))]  # fmt: skip
+        self.biases = [torch.stack([m[1][i] for m in per_member])[:, None].requires_grad_(True)
+                       for i in range(len(per_member[0][1]))]  # fmt: skip
+
+    @property
+    def parameters(self) -> list[torch.Tensor]:
+        return [*self.weights, *self.biases]
+
+    def __call__(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """obs (N, ..., obs_dim) [, actions (N, ..., act_dim)] -> (N, ...)."""
+        n, shape = obs.shape[0], obs.shape[:-1]
+        flat_obs = obs.reshape(n, -1, obs.shape[-1])
+        flat_act = None if actions is None else actions.reshape(n, -1, actions.shape[-1])
+        return nets.forward(self.spec, self.weights, self.biases, flat_obs, flat_act).reshape(shape)
+
+    def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
+        return {f"{prefix}{i}": p for i, p in enumerate(self.parameters)}
+
+    def load_tensors(self, prefix: str, tensors: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            for i, p in enumerate(self.parameters):
+                p.copy_(tensors[f"{prefix}{i}"])
+
+
+class RewardLearner:
+    """A method that learns a reward around SAC, for a population of seeds (see the module
+    docstring). Subclasses set ``method``, implement ``loss`` and, where SAC trains on
+    something else than the reward itself, ``sac_reward``; extra networks go in ``self.extra``."""
+
+    method: ClassVar[str] = ""
+    learns_reward: ClassVar[bool] = True
+    #: Extra networks' names (AIRL's shaping, a discriminator), each a ``PopulationNet``.
+    extra_nets: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, env_id: str, demos: Demonstrations, seeds: list[int],
+                 config: LearnerConfig | None = None) -> None:  # fmt: skip
+        self.config = cfg = config or LearnerConfig()
+        self.agent = SAC(env_id, seeds, cfg.sac)
+        self.n = self.agent.n
+        self.horizon = demos.rewards.shape[1]
+        self._check(demos)
+        self.demos = demos
+        self.spec = RewardSpec(
+            inputs=cfg.reward_inputs,
+            obs_dim=self.agent.obs_dim,
+            act_dim=self.agent.act_dim,
+            obs_indices=cfg.obs_indices,
+            hidden=tuple(cfg.reward_hidden),
+            clamp=cfg.reward_clamp,
+            **(expert_normalization(demos, cfg.obs_indices) if cfg.reward_input_norm else {}),
+        )
+        self.rngs = [np.random.default_rng([seed, EXPERT_STREAM]) for seed in seeds]
+        self.sample_rngs = [np.random.default_rng([seed, FRESH_STREAM]) for seed in seeds]
+        self.net = PopulationNet(self.spec, list(seeds), offset=1)
+        self.weights, self.biases = self.net.weights, self.net.biases
+        self.optimizer = torch.optim.Adam(
+            self.net.parameters, lr=cfg.reward_lr, weight_decay=cfg.reward_weight_decay
+        )
+        unclamped = replace(self.spec, clamp=None, inputs="state")  # extra nets read states
+        self.extra = {name: PopulationNet(unclamped, list(seeds), offset=2 + k)
+                      for k, name in enumerate(self.extra_nets)}  # fmt: skip
+        self.extra_optimizer = (
+            torch.optim.Adam([p for net in self.extra.values() for p in net.parameters], lr=cfg.reward_lr)
+            if self.extra else None
+        )  # fmt: skip
+        # Running sums of the parameters over the last ``export_average`` iterations.
+        self.parameter_sums = [torch.zeros_like(p) for p in self.net.parameters]
+        self.averaged = 0
+        # Per member: mean and std of the exported reward over the last gradient's states.
+        self.export_stats = [(0.0, 1.0)] * self.n
+        # The oracle pick: parameters, true return, iteration and standardization of each member.
+        self.oracle_parameters = [p.detach().clone() for p in self.net.parameters]
+        self.oracle_return = torch.full((self.n,), -math.inf)
+        self.oracle_iteration = [0] * self.n
+        self.oracle_stats = [(0.0, 1.0)] * self.n
+        self.iteration = 0
+        self.env_steps_per_s = float("nan")
+        # The code that trains the reward: the commit it started from, and any it was resumed on.
+        self.project_commits = [project_commit()]
+
+    def _check(self, demos: Demonstrations) -> None:
+        cfg, agent = self.config, self.agent
+        limit = agent.envs[0].spec.max_episode_steps
+        if limit != self.horizon:
+            raise ValueError(
+                f"demonstrations have {self.horizon}-step episodes, {agent.env_id} has {limit}"
+            )
+        if demos.observations.shape[2] != agent.obs_dim:
+            raise ValueError(f"demonstrations have {demos.observations.shape[2]}-dim observations, "
+                             f"{agent.env_id} has {agent.obs_dim}")  # fmt: skip
+        if cfg.reward_inputs == "state_action" and demos.actions.shape[2] != agent.act_dim:
+            raise ValueError(
+                "a state-action reward needs demonstrations with this environment's actions"
+            )
+        if cfg.agent_samples not in ("replay", "fresh"):
+            raise ValueError(
+                f"agent_samples must be 'replay' or 'fresh', not {cfg.agent_samples!r}"
+            )
+        replayed = cfg.agent_episodes if cfg.agent_samples == "replay" else 1
+        if cfg.sac_steps % self.horizon or cfg.sac_steps < replayed * self.horizon:
+            raise ValueError(
+                f"sac_steps must be a multiple of the episode length {self.horizon} covering agent_episodes"
+            )
+        if not 0 <= cfg.export_average <= cfg.iterations:
+            raise ValueError(
+                f"export_average must lie in [0, iterations], not {cfg.export_average}"
+            )
+
+    # ----------------------------------------------------------------------------- the method
+    def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
+        """The method's loss per member, (N,), differentiable in the reward (and extra networks);
+        and metrics to log (lists of N floats)."""
+        raise NotImplementedError
+
+    def sac_reward(self, batch: Batch) -> torch.Tensor:
+        """What SAC maximizes, (N, B): by default the reward itself."""
+        return self.reward(batch.observations, self._actions(batch.actions))
+
+    # ----------------------------------------------------------------------------- the reward
+    def _actions(self, actions: torch.Tensor) -> torch.Tensor | None:
+        return actions if self.spec.inputs == "state_action" else None
+
+    def reward(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """Learned rewards of every member: obs (N, ..., obs_dim) -> (N, ...)."""
+        return self.net(obs, actions)
+
+    def relabel(self, batch: Batch) -> torch.Tensor:
+        """SAC's reward_fn."""
+        with torch.no_grad():
+            return self.sac_reward(batch)
+
+    def reward_net(self, member: int = 0) -> RewardNet:
+        """Member's current reward."""
+        return RewardNet(
+            self.spec, [w[member] for w in self.weights], [b[member, 0] for b in self.biases]
+        )
+
+    def policy(self, member: int = 0) -> Policy:
+        return self.agent.policy(member)
+
+    def _export_parameters(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Population parameters of the reward to export: current, or averaged."""
+        params = self.net.parameters
+        if self.averaged:
+            params = [total / self.averaged for total in self.parameter_sums]
+        return params[: len(self.weights)], params[len(self.weights) :]
+
+    def exported_net(self, member: int = 0, oracle: bool = False) -> RewardNet:
+        """Member's reward as ``export`` writes it (``export_average``, ``export_standardized``),
+        or its oracle pick (see the module docstring)."""
+        if oracle:
+            cut = len(self.weights)
+            weights, biases = self.oracle_parameters[:cut], self.oracle_parameters[cut:]
+        else:
+            weights, biases = self._export_parameters()
+        spec = self.spec
+        if self.config.export_standardized:
+            shift, scale = (self.oracle_stats if oracle else self.export_stats)[member]
+            spec = replace(spec, out_shift=shift, out_scale=scale)
+        return RewardNet(
+            spec, [w[member].detach() for w in weights], [b[member, 0].detach() for b in biases]
+        )
+
+    # ----------------------------------------------------------------------------- one iteration
+    def _agent_trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The last ``agent_episodes`` whole episodes in each member's buffer: obs, actions, true rewards."""
+        buffer, length = self.agent.buffer, self.config.agent_episodes * self.horizon
+        index = (buffer.position - length + np.arange(length)) % buffer.capacity
+        shape = (self.n, self.config.agent_episodes, self.horizon)
+        return (buffer.observations[:, index].reshape(*shape, -1), buffer.actions[:, index].reshape(*shape, -1),
+                buffer.rewards[:, index].reshape(shape))  # fmt: skip
+
+    def _expert_trajectories(self) -> tuple[np.ndarray, np.ndarray]:
+        """Expert observations and actions, the actions in SAC's [-1, 1] as the buffer's are."""
+        picks = np.stack(
+            [rng.choice(self.demos.episodes, self.config.expert_episodes) for rng in self.rngs]
+        )
+        actions = (self.demos.actions[picks] - self.agent.action_bias) / self.agent.action_scale
+        return self.demos.observations[picks], actions.astype(np.float32)
+
+    def _fresh_trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``agent_episodes`` new episodes of each member's stochastic policy, from its own stream."""
+        episodes = []
+        for member, rng in enumerate(self.sample_rngs):
+            seed, policy = int(rng.integers(2**31)), self.agent.policy(member)
+            noise = np.random.default_rng(seed)
+            episodes.append(collect(lambda o, p=policy, r=noise: p(o, deterministic=False, rng=r),
+                                    self.agent.env_id, self.config.agent_episodes, seed=seed))  # fmt: skip
+        return tuple(
+            np.stack([getattr(e, k) for e in episodes])
+            for k in ("observations", "actions", "rewards")
+        )
+
+    def _gradient_penalty(self, obs: torch.Tensor, actions: torch.Tensor | None) -> torch.Tensor:
+        """mean_s ||grad_s r(s)||^2 per member, obs (N, S, obs_dim) -> (N,), differentiable."""
+        obs = obs.detach().requires_grad_(True)
+        (grad,) = torch.autograd.grad(self.reward(obs, actions).sum(), obs, create_graph=True)
+        return grad.pow(2).sum(-1).mean(-1)
+
+    def step(self) -> dict[str, Any]:
+        """One iteration for every member; returns its metrics."""
+        cfg = self.config
+        started = time.perf_counter()
+        self.agent.learn(cfg.sac_steps, reward_fn=self.relabel)
+        sac_time = time.perf_counter() - started
+        trajectories = (
+            self._fresh_trajectories()
+            if cfg.agent_samples == "fresh"
+            else self._agent_trajectories()
+        )
+        agent_obs, agent_act, agent_true = (torch.from_numpy(a) for a in trajectories)
+        expert_obs, expert_act = (torch.from_numpy(a) for a in self._expert_trajectories())
+        r_agent = self.reward(agent_obs, self._actions(agent_act))  # (N, E_a, T)
+        r_expert = self.reward(expert_obs, self._actions(expert_act))  # (N, E_e, T)
+        samples = Samples(
+            agent_obs, agent_act, agent_true, expert_obs, expert_act, r_agent, r_expert
+        )
+        loss, info = self.loss(samples)  # (N,)
+        states = torch.cat((agent_obs.flatten(1, 2), expert_obs.flatten(1, 2)), 1)  # (N, S, obs)
+        actions = self._actions(torch.cat((agent_act.flatten(1, 2), expert_act.flatten(1, 2)), 1))
+        penalty = (
+            self._gradient_penalty(states, actions)
+            if cfg.reward_grad_penalty
+            else torch.zeros(self.n)
+        )
+        with torch.no_grad():  # the oracle pick: theta_k, under which SAC just reached this return
+            returns = agent_true.sum(-1).mean(-1)
+            for i in np.flatnonzero((returns > self.oracle_return).numpy()):
+                for snapshot, p in zip(self.oracle_parameters, self.net.parameters, strict=True):
+                    snapshot[i] = p[i]
+                values = torch.cat((r_agent[i].flatten(), r_expert[i].flatten()))
+                self.oracle_stats[i] = (float(values.mean()), float(values.std().clamp_min(1e-6)))
+                self.oracle_return[i], self.oracle_iteration[i] = returns[i], self.iteration
+        self.optimizer.zero_grad(set_to_none=True)
+        if self.extra_optimizer:
+            self.extra_optimizer.zero_grad(set_to_none=True)
+        (loss + cfg.reward_grad_penalty * penalty).sum().backward()
+        self.optimizer.step()
+        if self.extra_optimizer:
+            self.extra_optimizer.step()
+        self.iteration += 1
+        if self.iteration > cfg.iterations - cfg.export_average:
+            with torch.no_grad():
+                for total, p in zip(self.parameter_sums, self.net.parameters, strict=True):
+                    total += p
+            self.averaged += 1
+        with torch.no_grad():
+            weights, biases = self._export_parameters()
+            exported = nets.forward(self.spec, weights, biases, states, actions)  # (N, S)
+            self.export_stats = [
+                (float(m), float(s))
+                for m, s in zip(exported.mean(1), exported.std(1).clamp_min(1e-6), strict=True)
+            ]
+            learned, true = r_agent.detach().flatten(1), agent_true.flatten(1)
+            correlation = [
+                step_correlation(true[i].numpy(), learned[i].numpy()) for i in range(self.n)
+            ]
+        self.env_steps_per_s = cfg.sac_steps / sac_time
+        return {
+            "iteration": self.iteration,
+            "env_steps": self.agent.steps,
+            "reward_loss": loss.detach().tolist(),
+            "reward_grad_penalty": penalty.detach().tolist(),
+            "exported_reward_std": [s for _, s in self.export_stats],
+            "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
+            "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
+            # the stochastic policy, as SAC collected (or sampled) them
+            "agent_true_return": agent_true.sum(-1).mean(-1).tolist(),
+            "learned_true_correlation": correlation,
+            "env_steps_per_s": self.env_steps_per_s,
+            **info,
+        }
+
+    def learn(self, iterations: int, *, log=None, progress: bool = False,
+              on_iteration=None) -> RewardLearner:  # fmt: skip
+        """Run ``iterations`` more iterations (continuing from the last call)."""
+        return run_iterations(
+            self, iterations, log=log, progress=progress, on_iteration=on_iteration
+        )
+
+    # ----------------------------------------------------------------------------- export, save, load
+    def export(self, registry: Registry, name: str, member: int = 0,
+               metrics: dict[str, Any] | None = None, oracle: bool = False) -> Artifact:  # fmt: skip
+        """Save member's reward (its oracle pick with ``oracle``) to the registry as ``name``."""
+        env = self.agent.envs[0]
+        source_env = {"id": self.agent.env_id, "observation_shape": list(env.observation_space.shape),
+                      "action_shape": list(env.action_space.shape), "seed": self.agent.seeds[member]}  # fmt: skip
+        config = asdict(self.config)
+        config["demonstrations"] = {
+            "env_id": self.demos.env_id,
+            "episodes": self.demos.episodes,
+            **self.demos.meta,
+        }
+        # The commit training started from, or the first known one (None: not known).
+        commits = self.project_commits
+        provenance = {
+            "project_commit": next((c for c in commits if c), None),
+            "project_commits": commits,
+        }
+        if oracle:
+            metrics = {**(metrics or {}), "oracle_selected_by": "best true return of the agent's episodes",
+                       "oracle_iteration": self.oracle_iteration[member],
+                       "oracle_true_return": float(self.oracle_return[member])}  # fmt: skip
+        return registry.save(name, self.exported_net(member, oracle), algorithm=self.method, config=config,
+                             source_env=source_env, iteration=self.iteration, metrics=metrics,
+                             provenance=provenance)  # fmt: skip
+
+    def save(self, directory: Path, with_buffer: bool = True) -> None:
+        tensors = {f"weight_{i}": w for i, w in enumerate(self.weights)} | {
+            f"bias_{i}": b for i, b in enumerate(self.biases)
+        }
+        for name, net in self.extra.items():
+            tensors |= net.tensors(f"{name}_")
+        if self.averaged:
+            tensors |= {f"sum_{i}": t for i, t in enumerate(self.parameter_sums)}
+        tensors |= {f"oracle_{i}": t for i, t in enumerate(self.oracle_parameters)}
+        tensors["oracle_return"] = self.oracle_return
+        tensors |= optimizer_tensors("adam", self.optimizer)
+        if self.extra_optimizer:
+            tensors |= optimizer_tensors("extra_adam", self.extra_optimizer)
+        meta = {
+            "iteration": self.iteration,
+            "config": asdict(self.config),
+            "rngs": [r.bit_generator.state for r in self.rngs],
+            "sample_rngs": [r.bit_generator.state for r in self.sample_rngs],
+            "averaged": self.averaged,
+            "export_stats": self.export_stats,
+            "oracle_iteration": self.oracle_iteration,
+            "oracle_stats": self.oracle_stats,
+            "project_commits": self.project_commits,
+        }
+        save_learner(self, directory, tensors, meta, with_buffer)
+
+    @classmethod
+    def load(cls, directory: Path, demos: Demonstrations) -> RewardLearner:
+        learner, meta, tensors = open_learner(cls, directory, demos)
+        with torch.no_grad():
+            for i, w in enumerate(learner.weights):
+                w.copy_(tensors[f"weight_{i}"])
+            for i, b in enumerate(learner.biases):
+                b.copy_(tensors[f"bias_{i}"])
+        for name, net in learner.extra.items():
+            net.load_tensors(f"{name}_", tensors)
+        load_optimizer("adam", learner.optimizer, tensors)
+        if learner.extra_optimizer:
+            load_optimizer("extra_adam", learner.extra_optimizer, tensors)
+        for rng, s in zip(learner.rngs, meta["rngs"], strict=True):
+            rng.bit_generator.state = s
+        for rng, s in zip(learner.sample_rngs, meta["sample_rngs"], strict=True):
+            rng.bit_generator.state = s
+        learner.averaged = meta["averaged"]
+        if learner.averaged:
+            for i, total in enumerate(learner.parameter_sums):
+                total.copy_(tensors[f"sum_{i}"])
+        learner.export_stats = [tuple(s) for s in meta["export_stats"]]
+        for i, snapshot in enumerate(learner.oracle_parameters):
+            snapshot.copy_(tensors[f"oracle_{i}"])
+        learner.oracle_return = tensors["oracle_return"].clone()
+        learner.oracle_iteration = meta["oracle_iteration"]
+        learner.oracle_stats = [tuple(s) for s in meta["oracle_stats"]]
+        learner.iteration = meta["iteration"]
+        learner.project_commits = meta["project_commits"]
+        if (current := project_commit()) != learner.project_commits[-1]:
+            learner.project_commits.append(current)
+        return learner
+
+
+def optimizer_tensors(prefix: str, optimizer: torch.optim.Adam) -> dict[str, torch.Tensor]:
+    """An Adam's state as named tensors (for a safetensors checkpoint)."""
+    return {f"{prefix}_{key}_{k}": torch.as_tensor(v)
+            for key, state in optimizer.state_dict()["state"].items() for k, v in state.items()}  # fmt: skip
+
+
+def load_optimizer(
+    prefix: str, optimizer: torch.optim.Adam, tensors: dict[str, torch.Tensor]
+) -> None:
+    state = optimizer.state_dict()
+    params = [p for group in state["param_groups"] for p in group["params"]]
+    state["state"] = {p: {k: tensors[f"{prefix}_{p}_{k}"] for k in ("step", "exp_avg", "exp_avg_sq")}
+                      for p in params if f"{prefix}_{p}_step" in tensors}  # fmt: skip
+    optimizer.load_state_dict(state)
+
+
+def save_learner(learner: Learner, directory: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any],
+                 with_buffer: bool) -> None:  # fmt: skip
+    """A learner's checkpoint: its SAC in ``sac/``, ``learner.safetensors`` and ``learner.json``
+    (written last, with the method's name and the tensors' hash)."""
+    directory = Path(directory)
+    learner.agent.save(directory / "sac", with_buffer=with_buffer)
+    meta = {"method": learner.method, **meta,
+            "tensors_sha256": storage.save_tensors(directory / "learner.safetensors", tensors)}  # fmt: skip
+    storage.atomic_write_json(directory / "learner.json", meta)
+
+
+def open_learner(
+    cls: type, directory: Path, demos: Demonstrations
+) -> tuple[Any, dict[str, Any], dict[str, torch.Tensor]]:
+    """A fresh ``cls`` learner around the checkpoint's SAC, with the checkpoint's meta and tensors
+    for the caller to restore the rest from; ``ValueError`` for another method's checkpoint."""
+    directory = Path(directory)
+    meta = storage.read_json(directory / "learner.json")
+    if meta["method"] != cls.method:
+        raise ValueError(f"{directory}: a checkpoint of {meta['method']}, not of {cls.method}")
+    tensors, _ = storage.load_tensors(directory / "learner.safetensors", meta["tensors_sha256"])
+    agent = SAC.load(directory / "sac")
+    learner = cls(agent.env_id, demos, agent.seeds, from_dict(LearnerConfig, meta["config"]))
+    learner.agent = agent
+    return learner, meta, tensors
+
+
+def run_iterations(learner: Learner, iterations: int, *, log=None, progress: bool = False,
+                   on_iteration=None) -> Learner:  # fmt: skip
+    """``iterations`` more ``learner.step()`` calls, each logged and passed to ``on_iteration``."""
+    bar = tqdm(total=iterations, disable=not progress, unit="iter", dynamic_ncols=True,
+               desc=f"{learner.method} {learner.agent.env_id}")  # fmt: skip
+    for _ in range(iterations):
+        metrics = learner.step()
+        if log:
+            log({"event": "learner", "method": learner.method, **metrics})
+        if on_iteration:
+            on_iteration(learner, metrics)
+        bar.update(1)
+        postfix = {"loss": f"{np.mean(metrics['loss']):.3g}"} if "loss" in metrics else {}
+        if "agent_true_return" in metrics:
+            postfix["ret"] = f"{np.mean(metrics['agent_true_return']):.0f}"
+        bar.set_postfix(postfix)
+    bar.close()
+    return learner
+
+
+def expert_normalization(
+    demos: Demonstrations, indices: tuple[int, ...] | None
+) -> dict[str, tuple[float, ...]]:
+    """RewardSpec's obs_mean and obs_std from the expert's states; std 1 where the expert holds
+    an entry constant (e.g. contact forces of bodies that never touch the floor), so that an
+    agent's value there is not blown up by a near-zero std."""
+    states = demos.observations.reshape(-1, demos.observations.shape[-1]).astype(np.float64)
+    if indices is not None:
+        states = states[:, list(indices)]
+    mean, std = states.mean(0), states.std(0)
+    std = np.where(std < 1e-6, 1.0, std)
+    return {"obs_mean": tuple(map(float, mean)), "obs_std": tuple(map(float, std))}

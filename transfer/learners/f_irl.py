@@ -1,0 +1,62 @@
+"""f-IRL (Ni et al. 2020): a state-only reward whose gradient matches state marginals.
+
+For an f-divergence D_f(rho_E || rho_theta) between the expert's and the agent's state
+marginals, the gradient with respect to the reward is a covariance over agent trajectories:
+
+    grad_theta D_f = -(1 / (alpha T)) cov_tau( sum_t u(s_t), sum_t grad_theta r(s_t) ),
+
+with u(s) = rho_E / rho_theta (forward KL, the paper's row), log rho_E / rho_theta (reverse KL) or
+log(1 + rho_E / rho_theta) (Jensen-Shannon). The density ratio comes from a discriminator
+c(s) trained in the same step on expert versus agent states (logistic loss): its logit
+estimates log rho_E(s) / rho_theta(s). The reward's step descends
+-cov(sum_t u(s_t), sum_t r(s_t)) / T over the ``agent_episodes`` trajectories (u held fixed;
+1/alpha, a positive constant, is left to the step size); SAC trains on r.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.nn.functional import softplus
+
+from transfer.learners.base import RewardLearner, Samples
+from transfer.learners.gail import logistic_loss
+
+#: u(log ratio) of each divergence; the forward KL's exp is capped at e^10.
+DIVERGENCES = {
+    "fkl": lambda log_ratio: log_ratio.clamp(max=10.0).exp(),
+    "rkl": lambda log_ratio: log_ratio,
+    "js": softplus,
+}
+
+
+class FIRL(RewardLearner):
+    method = "f_irl"
+    extra_nets = ("discriminator",)
+
+    def _check(self, demos) -> None:
+        super()._check(demos)
+        if self.config.divergence not in DIVERGENCES:
+            raise ValueError(
+                f"divergence must be one of {', '.join(DIVERGENCES)}, not {self.config.divergence!r}"
+            )
+        if self.config.agent_episodes < 2:
+            raise ValueError(
+                "f-IRL's gradient is a covariance over agent trajectories: agent_episodes >= 2"
+            )
+
+    def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
+        discriminator = self.extra["discriminator"]
+        expert_logits, agent_logits = (
+            discriminator(samples.expert_obs),
+            discriminator(samples.agent_obs),
+        )
+        with torch.no_grad():
+            u = DIVERGENCES[self.config.divergence](agent_logits).sum(-1)  # (N, E_a)
+        r = samples.r_agent.sum(-1)  # (N, E_a)
+        covariance = (u * r).mean(-1) - u.mean(-1) * r.mean(-1)
+        reward_loss = -covariance / self.horizon
+        return reward_loss + logistic_loss(expert_logits, agent_logits), {
+            "log_density_ratio_agent": agent_logits.detach().flatten(1).mean(1).tolist()
+        }
