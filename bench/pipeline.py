@@ -120,8 +120,12 @@ def pipeline(members: int) -> dict[str, float]:
         + evaluation / budget.irl_eval_every
         + checkpoint / budget.irl_checkpoint_every
     )
-    return {"pipeline": budget.sac_steps * members / per_iteration, "evaluation_s": evaluation,
-            "checkpoint_s": checkpoint, "iteration_s": iterations / 2}  # fmt: skip
+    return {
+        "pipeline": budget.sac_steps * members / per_iteration,
+        "evaluation_s": evaluation,
+        "checkpoint_s": checkpoint,
+        "iteration_s": iterations / 2,
+    }
 
 
 def main() -> None:
@@ -138,13 +142,24 @@ def main() -> None:
         bound = 1 / (1 / a + 1 / c)
         run = pipeline(members)
         d = run["pipeline"]
-        row = {"env_steps_per_s": a, "update_per_s": b, "update_learned_reward_per_s": c, "component_bound": bound,
-               "pipeline_per_s": d, "pipeline_vs_bound": d / bound, "relabel_cost": b / c - 1,
-               "full_relabel_s": parts["full_relabel_s"], **{k: v for k, v in run.items() if k != "pipeline"}}  # fmt: skip
+        row = {
+            "env_steps_per_s": a,
+            "update_per_s": b,
+            "update_learned_reward_per_s": c,
+            "component_bound": bound,
+            "pipeline_per_s": d,
+            "pipeline_vs_bound": d / bound,
+            "relabel_cost": b / c - 1,
+            "full_relabel_s": parts["full_relabel_s"],
+            **{k: v for k, v in run.items() if k != "pipeline"},
+        }
         results[f"members_{members}"] = row
-        print(f"{members} learner(s), learner-steps/s: env {a:,.0f}, update {b:,.0f}, with learned reward "
-              f"{c:,.0f} (+{row['relabel_cost']:.0%}), bound {bound:,.0f}, ML-IRL as the pipeline runs it "
-              f"{d:,.0f} = {row['pipeline_vs_bound']:.2f} of the bound", flush=True)  # fmt: skip
+        print(
+            f"{members} learner(s), learner-steps/s: env {a:,.0f}, update {b:,.0f}, with learned reward "
+            f"{c:,.0f} (+{row['relabel_cost']:.0%}), bound {bound:,.0f}, ML-IRL as the pipeline runs it "
+            f"{d:,.0f} = {row['pipeline_vs_bound']:.2f} of the bound",
+            flush=True,
+        )
     results["machine"] = (
         f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread"
     )

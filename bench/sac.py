@@ -71,13 +71,27 @@ def stable_baselines3(seconds: float) -> float:
         observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
         action_space = gym.spaces.Box(-1, 1, (ACT,), np.float32)
 
-    model = SB3SAC("MlpPolicy", Spaces(), batch_size=BATCH, buffer_size=20_000, learning_starts=0,
-                   policy_kwargs={"net_arch": list(HIDDEN)}, device="cpu", seed=0)  # fmt: skip
+    model = SB3SAC(
+        "MlpPolicy",
+        Spaces(),
+        batch_size=BATCH,
+        buffer_size=20_000,
+        learning_starts=0,
+        policy_kwargs={"net_arch": list(HIDDEN)},
+        device="cpu",
+        seed=0,
+    )
     model.set_logger(configure(None, []))
     rng = np.random.default_rng(0)
     for _ in range(5_000):
-        model.replay_buffer.add(rng.standard_normal((1, OBS)), rng.standard_normal((1, OBS)),
-                                rng.uniform(-1, 1, (1, ACT)), rng.standard_normal(1), np.zeros(1), [{}])  # fmt: skip
+        model.replay_buffer.add(
+            rng.standard_normal((1, OBS)),
+            rng.standard_normal((1, OBS)),
+            rng.uniform(-1, 1, (1, ACT)),
+            rng.standard_normal(1),
+            np.zeros(1),
+            [{}],
+        )
     return rate(lambda: model.train(gradient_steps=1, batch_size=BATCH), seconds)
 
 
@@ -99,7 +113,7 @@ def update_flops() -> float:
     """
     h = HIDDEN[0]
 
-    def macs(sizes):  # fmt: skip
+    def macs(sizes):
         return sum(a * b for a, b in itertools.pairwise(sizes))
 
     actor_rest, critic_rest = macs((*HIDDEN, 2 * ACT)), macs((*HIDDEN, 1))  # after layer 0
@@ -114,7 +128,7 @@ def update_flops() -> float:
     action_back = 2 * action_rows  # action rows' parameters from (s, a); the gradient to a~
     actor_back = 2 * actor_rest  # actor on s: parameters and input gradients
     backward = critics_back + action_back + actor_back + OBS * 3 * h  # + observation rows
-    return 2.0 * BATCH * (forward + backward)  # fmt: skip
+    return 2.0 * BATCH * (forward + backward)
 
 
 def main() -> None:
@@ -133,9 +147,12 @@ def main() -> None:
             for members in (1, 4, 8):
                 rates.append(matmul_gflops(s / 8))
                 results[f"{variant}_{members}_{threads}t"] = ours(members, s, compile)
-            print(f"{threads} thread(s), {variant}: ours {results[f'{variant}_1_{threads}t']:.0f} updates/s, "
-                  f"population 4 {results[f'{variant}_4_{threads}t']:.0f} and 8 {results[f'{variant}_8_{threads}t']:.0f} "
-                  f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}", flush=True)  # fmt: skip
+            print(
+                f"{threads} thread(s), {variant}: ours {results[f'{variant}_1_{threads}t']:.0f} updates/s, "
+                f"population 4 {results[f'{variant}_4_{threads}t']:.0f} and 8 {results[f'{variant}_8_{threads}t']:.0f} "
+                f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}",
+                flush=True,
+            )
         results[f"matmul_gflops_{threads}t"] = max(rates)
         print(
             f"{threads} thread(s): matmul {max(rates):.1f} GFLOP/s (samples {min(rates):.0f}-{max(rates):.0f})"
@@ -178,8 +195,10 @@ def main() -> None:
         "ours_vs_floor_by_threads": {t: round(floor_at(t) / best_at(t), 2) for t in (1, 2)},
         "raw": {k: round(v, 1) for k, v in results.items()},
     }
-    print(f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "
-          f"ours is {summary['ours_vs_floor']}x the floor's time")  # fmt: skip
+    print(
+        f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "
+        f"ours is {summary['ours_vs_floor']}x the floor's time"
+    )
     print(json.dumps(summary))
 
 

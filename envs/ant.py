@@ -33,12 +33,21 @@ ACTUATOR_ORDER = ("hip_4", "ankle_4", "hip_1", "ankle_1", "hip_2", "ankle_2", "h
 #: Names of the observation's entries, so rewards and plots can refer to them by meaning.
 _JOINTS = ("hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3", "hip_4", "ankle_4")
 OBSERVATION_NAMES: tuple[str, ...] = (
-    "torso_z", "torso_qw", "torso_qx", "torso_qy", "torso_qz",
+    "torso_z",
+    "torso_qw",
+    "torso_qx",
+    "torso_qy",
+    "torso_qz",
     *(f"{joint}_angle" for joint in _JOINTS),
-    "torso_vx", "torso_vy", "torso_vz", "torso_wx", "torso_wy", "torso_wz",
+    "torso_vx",
+    "torso_vy",
+    "torso_vz",
+    "torso_wx",
+    "torso_wy",
+    "torso_wz",
     *(f"{joint}_velocity" for joint in _JOINTS),
     *(f"cfrc_ext_{body}_{k}" for body in range(14) for k in range(6)),
-)  # fmt: skip
+)
 
 #: The torso's (root body's) own state: height, orientation, linear and angular velocity. Every
 #: ant morphology has it with the same meaning, whatever its legs, so a reward of it alone cannot

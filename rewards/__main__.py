@@ -26,8 +26,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> _Parser:
-    parser = _Parser(prog="python -m rewards", description=__doc__.split("\n")[0], epilog=__doc__.split("\n", 2)[2],
-                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = _Parser(
+        prog="python -m rewards",
+        description=__doc__.split("\n")[0],
+        epilog=__doc__.split("\n", 2)[2],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument(
         "--root", type=Path, default=None, help="registry folder (default: $TRANSFER_REWARDS_DIR)"
     )
@@ -58,8 +62,10 @@ def main(argv: list[str] | None = None) -> int:
                     for k, v in m.get("metrics", {}).items()
                     if isinstance(v, int | float)
                 )
-                print(f"{m['name']}@{m['version']}  {m['created']}  {m['algorithm']}  r({'s' if m['inputs'] == 'state' else 's, a'})"
-                      f"  from {m['source_env']['id']}  {metrics}".rstrip())  # fmt: skip
+                print(
+                    f"{m['name']}@{m['version']}  {m['created']}  {m['algorithm']}  r({'s' if m['inputs'] == 'state' else 's, a'})"
+                    f"  from {m['source_env']['id']}  {metrics}".rstrip()
+                )
         elif args.command == "show":
             print(json.dumps(registry.metadata(args.ref), indent=2, sort_keys=True))
         elif args.command == "export":

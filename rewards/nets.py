@@ -86,8 +86,13 @@ def features(
     return x
 
 
-def forward(spec: RewardSpec, weights: list[torch.Tensor], biases: list[torch.Tensor],
-            obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+def forward(
+    spec: RewardSpec,
+    weights: list[torch.Tensor],
+    biases: list[torch.Tensor],
+    obs: torch.Tensor,
+    actions: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Rewards of shape obs.shape[:-1]. Weights are (in, out) or, for a population, (N, in, out)
     with obs (N, batch, obs_dim); biases (out,) or (N, 1, out)."""
     x = features(spec, obs, actions)
@@ -103,8 +108,9 @@ def forward(spec: RewardSpec, weights: list[torch.Tensor], biases: list[torch.Te
     return x
 
 
-def init_parameters(spec: RewardSpec, generator: torch.Generator, members: int | None = None
-                    ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:  # fmt: skip
+def init_parameters(
+    spec: RewardSpec, generator: torch.Generator, members: int | None = None
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """``nn.Linear``'s default init; with ``members``, a leading population dimension."""
     weights, biases = [], []
     lead = () if members is None else (members,)
@@ -119,8 +125,13 @@ def init_parameters(spec: RewardSpec, generator: torch.Generator, members: int |
 class RewardNet(nn.Module):
     """One learned reward; call it as ``net(obs)`` or ``net(obs, actions)``."""
 
-    def __init__(self, spec: RewardSpec, weights: list[torch.Tensor] | None = None,
-                 biases: list[torch.Tensor] | None = None, seed: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        spec: RewardSpec,
+        weights: list[torch.Tensor] | None = None,
+        biases: list[torch.Tensor] | None = None,
+        seed: int = 0,
+    ) -> None:
         super().__init__()
         self.spec = spec
         if weights is None or biases is None:

@@ -46,8 +46,14 @@ def default_root() -> Path:
 def project_commit() -> str | None:
     """The git commit of this checkout, when there is one."""
     try:
-        result = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
-                                text=True, timeout=5, check=True)  # fmt: skip
+        result = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     return result.stdout.strip() or None
@@ -87,9 +93,18 @@ class Registry:
         self.root = Path(root) if root is not None else default_root()
 
     # ----------------------------------------------------------------------------- writing
-    def save(self, name: str, net: RewardNet, *, algorithm: str, config: dict[str, Any],
-             source_env: dict[str, Any], iteration: int | None = None,
-             metrics: dict[str, Any] | None = None, provenance: dict[str, Any] | None = None) -> Artifact:  # fmt: skip
+    def save(
+        self,
+        name: str,
+        net: RewardNet,
+        *,
+        algorithm: str,
+        config: dict[str, Any],
+        source_env: dict[str, Any],
+        iteration: int | None = None,
+        metrics: dict[str, Any] | None = None,
+        provenance: dict[str, Any] | None = None,
+    ) -> Artifact:
         """Store ``net`` as the next version of ``name``; returns the stored artifact.
 
         ``project_version`` and ``project_commit`` name the code that is saving; ``provenance``
@@ -202,10 +217,16 @@ class Registry:
         """Check an exported folder and store it as the next version of its name."""
         artifact = load_folder(Path(source))
         metadata = artifact.metadata
-        return self.save(name or metadata["name"], artifact.net, algorithm=metadata["algorithm"], config=metadata["config"],
-                         source_env=metadata["source_env"], iteration=metadata.get("iteration"),
-                         metrics=metadata.get("metrics"),
-                         provenance={k: metadata[k] for k in PROVENANCE if k in metadata})  # fmt: skip
+        return self.save(
+            name or metadata["name"],
+            artifact.net,
+            algorithm=metadata["algorithm"],
+            config=metadata["config"],
+            source_env=metadata["source_env"],
+            iteration=metadata.get("iteration"),
+            metrics=metadata.get("metrics"),
+            provenance={k: metadata[k] for k in PROVENANCE if k in metadata},
+        )
 
     # ----------------------------------------------------------------------------- helpers
     def _parse(self, ref: str) -> tuple[str, int | str | None]:

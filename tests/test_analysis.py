@@ -37,8 +37,14 @@ def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_wors
         ratio_summary([0, 1], [1.0], [1.0, 2.0])
 
 
-def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 1, 2), budget="quick",
-             **learner) -> Path:  # fmt: skip
+def fake_run(
+    folder: Path,
+    kind: str,
+    finals: dict[str, list[float]],
+    seeds=(0, 1, 2),
+    budget="quick",
+    **learner,
+) -> Path:
     config = default_config(kind, budget, seeds=list(seeds))
     config.learner = dataclasses.replace(config.learner, **learner)
     folder.mkdir(parents=True)
@@ -52,10 +58,21 @@ def fake_run(folder: Path, kind: str, finals: dict[str, list[float]], seeds=(0, 
 
 
 def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None:
-    reward = fake_run(tmp_path / "torso", "reward_transfer", {"2_sac_learned_reward": [300, 350, 100],
-                      "3_sac_true_reward": [400, 350, 400]}, obs_indices=None)  # fmt: skip
-    data = fake_run(tmp_path / "data", "data_transfer", {"1_ml_irl_destination": [200, 100, 300],
-                    "2_sac_true_reward": [400, 350, 400], "3_sac_learned_reward": [380, 300, 400]})  # fmt: skip
+    reward = fake_run(
+        tmp_path / "torso",
+        "reward_transfer",
+        {"2_sac_learned_reward": [300, 350, 100], "3_sac_true_reward": [400, 350, 400]},
+        obs_indices=None,
+    )
+    data = fake_run(
+        tmp_path / "data",
+        "data_transfer",
+        {
+            "1_ml_irl_destination": [200, 100, 300],
+            "2_sac_true_reward": [400, 350, 400],
+            "3_sac_learned_reward": [380, 300, 400],
+        },
+    )
     (row,) = run_rows(reward)
     assert row.changes == "learner.obs_indices=all"  # the ants' default is the torso's state
     assert row.summary.ratio == pytest.approx(750 / 1150) and row.summary.worst_seed == 2
@@ -73,18 +90,34 @@ def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
         (tmp_path / "half", "ground-truth stage is not finished"),
         (tmp_path, "no config.json"),
     ):
-        result = subprocess.run([sys.executable, "-m", "transfer.table", str(folder)], capture_output=True,
-                                text=True, cwd=ROOT)  # fmt: skip
+        result = subprocess.run(
+            [sys.executable, "-m", "transfer.table", str(folder)],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
         assert (
             result.returncode == 2 and message in result.stderr and result.stderr.count("\n") == 1
         )
 
 
 def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> None:
-    per_seed = [fake_run(tmp_path / f"seed{s}", "reward_transfer", {"2_sac_learned_reward": [100.0 * (s + 1)],
-                         "3_sac_true_reward": [400.0]}, seeds=[s]) for s in range(3)]  # fmt: skip
-    other = fake_run(tmp_path / "other", "reward_transfer", {"2_sac_learned_reward": [50.0],
-                     "3_sac_true_reward": [400.0]}, seeds=[0], obs_indices=None)  # fmt: skip
+    per_seed = [
+        fake_run(
+            tmp_path / f"seed{s}",
+            "reward_transfer",
+            {"2_sac_learned_reward": [100.0 * (s + 1)], "3_sac_true_reward": [400.0]},
+            seeds=[s],
+        )
+        for s in range(3)
+    ]
+    other = fake_run(
+        tmp_path / "other",
+        "reward_transfer",
+        {"2_sac_learned_reward": [50.0], "3_sac_true_reward": [400.0]},
+        seeds=[0],
+        obs_indices=None,
+    )
     rows = group([r for folder in (*per_seed, other) for r in run_rows(folder)])
     assert [r.run for r in rows] == ["seed0 +2", "other"]
     assert rows[0].summary.seeds == [0, 1, 2] and rows[0].summary.ratio == pytest.approx(0.5)
@@ -109,8 +142,11 @@ def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not()
     weight = torch.zeros(111, 1)
     weight[names.index("torso_vx")] = 1.0  # the true reward's main term
     weight[names.index("hip_1_velocity")] = 3.0  # and what the true reward ignores
-    net = RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(), clamp=None), [weight],
-                    [torch.zeros(1)])  # fmt: skip
+    net = RewardNet(
+        RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(), clamp=None),
+        [weight],
+        [torch.zeros(1)],
+    )
     result = attribute(net, states, states.mean(0))
     assert result.shares.sum() == pytest.approx(1.0)
     assert result.top(1)[0][0] == "hip_1_velocity" and result.top(1)[0][1] > 0.5
@@ -129,9 +165,14 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
 
     quick = default_config("reward_transfer", "quick", seeds=[0, 1, 2])
     quick.learner = dataclasses.replace(quick.learner, obs_indices=TORSO_INDICES)
-    paper = fake_run(tmp_path / "paper", "reward_transfer", {"2_sac_learned_reward": [380.0, 300.0, 390.0],
-                     "3_sac_true_reward": [400.0, 350.0, 400.0]}, seeds=(100, 101, 102), budget="paper",
-                     obs_indices=TORSO_INDICES)  # fmt: skip
+    paper = fake_run(
+        tmp_path / "paper",
+        "reward_transfer",
+        {"2_sac_learned_reward": [380.0, 300.0, 390.0], "3_sac_true_reward": [400.0, 350.0, 400.0]},
+        seeds=(100, 101, 102),
+        budget="paper",
+        obs_indices=TORSO_INDICES,
+    )
     (row,) = run_rows(paper)
     assert row.changes == changes(dataclasses.asdict(quick))  # the budget is not a setting
     table = tmp_path / "table2.json"

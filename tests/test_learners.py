@@ -33,8 +33,17 @@ def config(**overrides) -> LearnerConfig:
     sac = SACConfig(
         learning_starts=200, buffer_size=5_000, batch_size=64, hidden=(32, 32), compile=False
     )
-    return LearnerConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (16, 16), "reward_lr": 3e-3,
-                            "bc_steps": 5, "sac": sac, **overrides})  # fmt: skip
+    return LearnerConfig(
+        **{
+            "sac_steps": 400,
+            "agent_episodes": 2,
+            "reward_hidden": (16, 16),
+            "reward_lr": 3e-3,
+            "bc_steps": 5,
+            "sac": sac,
+            **overrides,
+        }
+    )
 
 
 def hand_made_samples(learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor) -> Samples:
@@ -44,8 +53,15 @@ def hand_made_samples(learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor
     def zeros(obs: torch.Tensor) -> torch.Tensor:
         return torch.zeros(*obs.shape[:-1], act)
 
-    return Samples(agent_obs, zeros(agent_obs), torch.zeros(agent_obs.shape[:-1]), expert_obs, zeros(expert_obs),
-                   learner.reward(agent_obs), learner.reward(expert_obs))  # fmt: skip
+    return Samples(
+        agent_obs,
+        zeros(agent_obs),
+        torch.zeros(agent_obs.shape[:-1]),
+        expert_obs,
+        zeros(expert_obs),
+        learner.reward(agent_obs),
+        learner.reward(expert_obs),
+    )
 
 
 def states(value: float, episodes: int = 2, steps: int = 200) -> torch.Tensor:

@@ -25,8 +25,16 @@ def demos() -> Demonstrations:
 
 def config(**overrides) -> LearnerConfig:
     sac = SACConfig(learning_starts=200, buffer_size=10_000, batch_size=128, compile=False)
-    return LearnerConfig(**{"sac_steps": 400, "agent_episodes": 2, "reward_hidden": (32, 32), "reward_lr": 3e-3, "sac": sac,
-                          **overrides})  # fmt: skip
+    return LearnerConfig(
+        **{
+            "sac_steps": 400,
+            "agent_episodes": 2,
+            "reward_hidden": (32, 32),
+            "reward_lr": 3e-3,
+            "sac": sac,
+            **overrides,
+        }
+    )
 
 
 def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
@@ -49,8 +57,14 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
     assert (on_expert > on_random + 0.1).all(), (on_expert, on_random)
     assert history[0]["reward_expert"] != history[-1]["reward_expert"]
     for record in history:
-        assert set(record) >= {"reward_loss", "reward_expert", "reward_agent", "agent_true_return",
-                               "learned_true_correlation", "env_steps_per_s"}  # fmt: skip
+        assert set(record) >= {
+            "reward_loss",
+            "reward_expert",
+            "reward_agent",
+            "agent_true_return",
+            "learned_true_correlation",
+            "env_steps_per_s",
+        }
     held_out = score(
         learner.agent.policy(0), [learner.reward_net(0)], "Pendulum-v1", episodes=2, seed=500
     )
@@ -81,8 +95,11 @@ def test_resume_continues_exactly(demos, tmp_path, options) -> None:
     ):
         torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
     torch.testing.assert_close(resumed.agent.params, learner.agent.params, rtol=0, atol=0)
-    for ours, theirs in zip(resumed.exported_net().tensors().values(), learner.exported_net().tensors().values(),
-                            strict=True):  # fmt: skip
+    for ours, theirs in zip(
+        resumed.exported_net().tensors().values(),
+        learner.exported_net().tensors().values(),
+        strict=True,
+    ):
         torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
 
 
@@ -207,7 +224,9 @@ def test_oracle_pick_is_the_reward_of_the_iteration_with_the_best_true_return(
     for member in (0, 1):
         best = int(np.argmax([r[member] for r in returns]))
         assert learner.oracle_iteration[member] == best
-        torch.testing.assert_close(learner.exported_net(member, oracle=True).weights[0].detach(),
-                                   snapshots[best][0][member])  # fmt: skip
+        torch.testing.assert_close(
+            learner.exported_net(member, oracle=True).weights[0].detach(),
+            snapshots[best][0][member],
+        )
     artifact = learner.export(Registry(tmp_path), "oracle", member=1, oracle=True)
     assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle_iteration[1]

@@ -31,8 +31,14 @@ def registry_env(tmp_path, monkeypatch):
 
 
 def command(module: str, *args: str, env: dict, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", module, "--no-progress", *args], capture_output=True, text=True,
-                          env=env, timeout=timeout, cwd=ROOT)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", module, "--no-progress", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        cwd=ROOT,
+    )
 
 
 def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
@@ -72,8 +78,21 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
 
 def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     assert DEFAULT_DEMOS.exists()
-    result = command("transfer.reward", "--src", "custom_ant", "--dst", "disabled_ant", "--budget", "smoke",
-                     "--seeds", "0", "1", "--out", str(tmp_path / "run"), env=registry_env)  # fmt: skip
+    result = command(
+        "transfer.reward",
+        "--src",
+        "custom_ant",
+        "--dst",
+        "disabled_ant",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "1",
+        "--out",
+        str(tmp_path / "run"),
+        env=registry_env,
+    )
     assert result.returncode == 0, result.stderr
     results = check_run_folder(
         tmp_path / "run",
@@ -103,10 +122,12 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     # Every final destination policy and the expert, scored by the true and the learned rewards.
     agreement = json.loads((tmp_path / "run" / "agreement.json").read_text())
     assert [(p["policy"], p["seed"]) for p in agreement["policies"]] == [
-        ("SAC on the learned reward", 0), ("SAC on the learned reward", 1),
-        ("SAC on the true reward", 0), ("SAC on the true reward", 1),
+        ("SAC on the learned reward", 0),
+        ("SAC on the learned reward", 1),
+        ("SAC on the true reward", 0),
+        ("SAC on the true reward", 1),
         ("expert (trained in transfer/CustomAnt-v0)", None),
-    ]  # fmt: skip
+    ]
     assert all(len(p["learned_returns"]) == 2 for p in agreement["policies"])
     assert "## Reward agreement" in (tmp_path / "run" / "report.md").read_text()
     # A copy without checkpoints, holding its rewards as files (as results/ does), scores the same
@@ -131,8 +152,13 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     for folder in (tmp_path / "run" / "stages").glob("*/policies"):
         shutil.rmtree(folder)
     (tmp_path / "run" / "agreement.json").unlink()
-    rescored = subprocess.run([sys.executable, "-m", "transfer.agreement", ".", "--episodes", "2", "--no-progress"],
-                              capture_output=True, text=True, env=registry_env, cwd=tmp_path / "run")  # fmt: skip
+    rescored = subprocess.run(
+        [sys.executable, "-m", "transfer.agreement", ".", "--episodes", "2", "--no-progress"],
+        capture_output=True,
+        text=True,
+        env=registry_env,
+        cwd=tmp_path / "run",
+    )
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((tmp_path / "run" / "agreement.json").read_text()) == agreement
     assert (
@@ -183,8 +209,17 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     )
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((tmp_path / "again" / "agreement.json").read_text()) == agreement
-    different = command("transfer.data", "--budget", "smoke", "--seeds", "0", "2", "--out", str(tmp_path / "other"),
-                        env=registry_env)  # fmt: skip
+    different = command(
+        "transfer.data",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "2",
+        "--out",
+        str(tmp_path / "other"),
+        env=registry_env,
+    )
     assert different.returncode == 0 and "reusing" not in different.stderr
 
 
@@ -215,13 +250,26 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
         return evaluate_members(agent, env, n, seed)
 
     monkeypatch.setattr(stages, "evaluate_members", counting)
-    argv = ["--budget", "smoke", "--seeds", "0", "1", "--set", "retrain=true", "--out", str(tmp_path / "run"),
-            "--no-progress"]  # fmt: skip
+    argv = [
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "1",
+        "--set",
+        "retrain=true",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+    ]
     assert run(data.main, data.build_parser(), argv) == 0
     # ML-IRL agent, ground truth, retrained SAC: a learning-curve point, then the final one
     assert episodes == [1, 2] * 3
-    results = check_run_folder(tmp_path / "run", "data_transfer",
-                               ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"])  # fmt: skip
+    results = check_run_folder(
+        tmp_path / "run",
+        "data_transfer",
+        ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"],
+    )
     assert list(results["results"]) == ["ML-IRL agent", "SAC retrained on the learned reward"]
     # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
     refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
@@ -330,8 +378,10 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     results = json.loads((run_dir / "results.json").read_text())
     assert "--out" in results["command"] and "--resume" in results["resumed_with"][0]
     # The oracle pick is its own read-out, on its own (labelled) rewards.
-    assert list(results["results"]) == ["SAC on the learned reward",
-                                        "SAC on the oracle-selected reward (picked by true return)"]  # fmt: skip
+    assert list(results["results"]) == [
+        "SAC on the learned reward",
+        "SAC on the oracle-selected reward (picked by true return)",
+    ]
     oracle = json.loads((run_dir / "rewards.json").read_text())["oracle_rewards"]
     assert [ref.split("@")[0] for ref in oracle] == [
         f"reward_transfer-CustomAnt-v0-seed{s}-oracle" for s in (0, 1)
@@ -346,8 +396,16 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer.experiments.cli import resolve
     from transfer.experiments.config import config_from_json
 
-    args = data.build_parser().parse_args(["--set", "schedule.irl_iterations=7", "--set", "schedule.sac_steps=900",
-                                           "--out", str(tmp_path / "run")])  # fmt: skip
+    args = data.build_parser().parse_args(
+        [
+            "--set",
+            "schedule.irl_iterations=7",
+            "--set",
+            "schedule.sac_steps=900",
+            "--out",
+            str(tmp_path / "run"),
+        ]
+    )
     config, run_dir = resolve(args, "data_transfer")
     assert (config.learner.iterations, config.learner.sac_steps) == (7, 900)
     assert config.learner.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
@@ -363,8 +421,13 @@ def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
     from transfer.experiments.cli import resolve
 
     for seed in (1, 2):
-        Registry().save("ant_reward", RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8), seed=seed),
-                        algorithm="ml_irl", config={}, source_env={"id": "transfer/CustomAnt-v0"})  # fmt: skip
+        Registry().save(
+            "ant_reward",
+            RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8), seed=seed),
+            algorithm="ml_irl",
+            config={},
+            source_env={"id": "transfer/CustomAnt-v0"},
+        )
     args = reward.build_parser().parse_args(
         ["--reward", "ant_reward", "--out", str(tmp_path / "run")]
     )
@@ -402,8 +465,13 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     cases.append(
         (("transfer.reward", "--out", str(tmp_path / "exists")), "already exists: pass --resume")
     )
-    Registry().save("pendulum_reward", RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1)), algorithm="ml_irl",
-                    config={}, source_env={"id": "Pendulum-v1", "observation_shape": [3], "action_shape": [1]})  # fmt: skip
+    Registry().save(
+        "pendulum_reward",
+        RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1)),
+        algorithm="ml_irl",
+        config={},
+        source_env={"id": "Pendulum-v1", "observation_shape": [3], "action_shape": [1]},
+    )
     cases.append(
         (
             ("transfer.reward", "--reward", "pendulum_reward", "--out", str(tmp_path / "y")),
@@ -412,8 +480,11 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     )
     unfinished = tmp_path / "unfinished"
     (unfinished / "stages" / "2_sac_true_reward").mkdir(parents=True)
-    (unfinished / "config.json").write_text(json.dumps({"dst": "disabled_ant", "seeds": [0], "demos": "none",
-                                                        "reward": ["pendulum_reward"]}))  # fmt: skip
+    (unfinished / "config.json").write_text(
+        json.dumps(
+            {"dst": "disabled_ant", "seeds": [0], "demos": "none", "reward": ["pendulum_reward"]}
+        )
+    )
     cases += [
         (("transfer.reward", "--seeds", "3", "3", "--out", str(tmp_path / "z")), "each seed once"),
         (("transfer.agreement", str(tmp_path)), "not a run folder"),
@@ -429,10 +500,15 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 
 
 def test_help_explains_the_commands() -> None:
-    for module, option in (("transfer.reward", "--seeds"), ("transfer.data", "--seeds"),
-                           ("transfer.expert", "--steps"), ("transfer.agreement", "--episodes"),
-                           ("transfer.table", "--out"), ("transfer.inspect", "--episodes"),
-                           ("transfer.sweep", "status")):  # fmt: skip
+    for module, option in (
+        ("transfer.reward", "--seeds"),
+        ("transfer.data", "--seeds"),
+        ("transfer.expert", "--steps"),
+        ("transfer.agreement", "--episodes"),
+        ("transfer.table", "--out"),
+        ("transfer.inspect", "--episodes"),
+        ("transfer.sweep", "status"),
+    ):
         result = subprocess.run(
             [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
         )
@@ -442,8 +518,19 @@ def test_help_explains_the_commands() -> None:
 def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     tmp_path, registry_env
 ) -> None:
-    result = command("transfer.irl", "--iterations", "2", "--sac-steps", "500", "--held-out-episodes", "1", "--eager",
-                     "--out", str(tmp_path / "irl"), env=registry_env)  # fmt: skip
+    result = command(
+        "transfer.irl",
+        "--iterations",
+        "2",
+        "--sac-steps",
+        "500",
+        "--held-out-episodes",
+        "1",
+        "--eager",
+        "--out",
+        str(tmp_path / "irl"),
+        env=registry_env,
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads((tmp_path / "irl" / "result.json").read_text())
     (entry,) = summary["results"]

@@ -123,8 +123,12 @@ def test_truncated_and_foreign_files_are_clear_errors(recording, tmp_path) -> No
         writer.finish()
     with pytest.raises(McapFormatError, match="not a transfer trajectory file"):
         read_demonstrations(foreign)
-    result = subprocess.run([sys.executable, "-m", "transfer.view", str(truncated), "--save", str(tmp_path / "x.rrd")],
-                            capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.view", str(truncated), "--save", str(tmp_path / "x.rrd")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert (
         result.returncode == 2
         and result.stderr.count("\n") == 1
@@ -183,8 +187,12 @@ def test_view_writes_an_rrd_with_the_robot_and_the_rewards(recording, tmp_path) 
 def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
     path, _ = recording
     rerun = Path(sys.executable).with_name("rerun")
-    result = subprocess.run([str(rerun), "mcap", "convert", str(path), "-o", str(tmp_path / "converted.rrd")],
-                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    result = subprocess.run(
+        [str(rerun), "mcap", "convert", str(path), "-o", str(tmp_path / "converted.rrd")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     entities = chunks(tmp_path / "converted.rrd")
     children = column(entities["/tf"], "Transform3D:child_frame")
@@ -196,12 +204,33 @@ def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
 def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "registry"))
     spec = RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16, 16))
-    Registry().save("ant_reward", RewardNet(spec, seed=1), algorithm="ml_irl", config={},
-                    source_env={"id": "transfer/CustomAnt-v0", "observation_shape": [111], "action_shape": [8]})  # fmt: skip
+    Registry().save(
+        "ant_reward",
+        RewardNet(spec, seed=1),
+        algorithm="ml_irl",
+        config={},
+        source_env={"id": "transfer/CustomAnt-v0", "observation_shape": [111], "action_shape": [8]},
+    )
     rrd, png = tmp_path / "heatmaps.rrd", tmp_path / "heatmaps.png"
-    result = subprocess.run([sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1", "--grid", "20",
-                             "--save", str(rrd), "--png", str(png)], capture_output=True, text=True, cwd=ROOT,
-                            env={**os.environ})  # fmt: skip
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "transfer.heatmap",
+            "--reward",
+            "ant_reward@1",
+            "--grid",
+            "20",
+            "--save",
+            str(rrd),
+            "--png",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ},
+    )
     assert result.returncode == 0, result.stderr
     entities = chunks(rrd)
     for pair in ("torso_vx__torso_vy", "torso_z__torso_vx"):

@@ -28,8 +28,15 @@ def net(seed: int = 0, inputs: str = "state") -> RewardNet:
 
 
 def save(registry: Registry, name: str = "pendulum", seed: int = 0, inputs: str = "state"):
-    return registry.save(name, net(seed, inputs), algorithm="ml_irl", config={"lr": 1e-4}, source_env=SOURCE,
-                         iteration=seed, metrics={"correlation": 0.5})  # fmt: skip
+    return registry.save(
+        name,
+        net(seed, inputs),
+        algorithm="ml_irl",
+        config={"lr": 1e-4},
+        source_env=SOURCE,
+        iteration=seed,
+        metrics={"correlation": 0.5},
+    )
 
 
 def test_save_load_round_trip_and_references(tmp_path) -> None:
@@ -47,8 +54,22 @@ def test_save_load_round_trip_and_references(tmp_path) -> None:
         assert loaded.version == expected.version
         torch.testing.assert_close(loaded.net(obs), expected.net(obs), rtol=0, atol=0)
     meta = registry.metadata("pendulum@1")
-    for key in ("name", "version", "created", "algorithm", "config", "inputs", "obs_indices", "source_env", "spec",
-                "iteration", "metrics", "project_version", "project_commit", "sha256"):  # fmt: skip
+    for key in (
+        "name",
+        "version",
+        "created",
+        "algorithm",
+        "config",
+        "inputs",
+        "obs_indices",
+        "source_env",
+        "spec",
+        "iteration",
+        "metrics",
+        "project_version",
+        "project_commit",
+        "sha256",
+    ):
         assert key in meta, key
     assert meta["spec"]["hidden"] == [16, 16] and meta["inputs"] == "state"
     assert [m["version"] for m in registry.list()] == [1, 2]
@@ -93,8 +114,11 @@ def test_damaged_metadata_fails_with_a_clear_error(tmp_path) -> None:
     (registry.path("pendulum") / "reward.json").write_text('{"format": "transfer.reward/1", "trunc')
     with pytest.raises(Exception, match="not a readable JSON file"):
         registry.load("pendulum")
-    result = subprocess.run([sys.executable, "-m", "rewards", "--root", str(tmp_path), "show", "pendulum"],
-                            capture_output=True, text=True)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "rewards", "--root", str(tmp_path), "show", "pendulum"],
+        capture_output=True,
+        text=True,
+    )
     assert (
         result.returncode == 2
         and result.stderr.count("\n") == 1
@@ -209,8 +233,16 @@ def test_a_registry_reward_drives_stable_baselines3(tmp_path) -> None:
     registry = Registry(tmp_path)
     artifact = save(registry, seed=5)
     env = LearnedReward(gym.make("Pendulum-v1"), "pendulum@1", registry)
-    model = SB3SAC("MlpPolicy", env, learning_starts=50, batch_size=32, buffer_size=1_000, seed=0,
-                   policy_kwargs={"net_arch": [16, 16]}, device="cpu")  # fmt: skip
+    model = SB3SAC(
+        "MlpPolicy",
+        env,
+        learning_starts=50,
+        batch_size=32,
+        buffer_size=1_000,
+        seed=0,
+        policy_kwargs={"net_arch": [16, 16]},
+        device="cpu",
+    )
     model.learn(total_timesteps=120)
     size = model.replay_buffer.pos
     stored = model.replay_buffer.rewards[:size, 0]

@@ -105,8 +105,10 @@ def test_population_members_are_reproducible_from_their_own_seed() -> None:
     other_partner = SAC("Pendulum-v1", [7, 1], small_config()).learn(600)
     torch.testing.assert_close(pair.params, again.params, rtol=0, atol=0)
     # Member 1 does not depend on who else is in the population, bit for bit.
-    for a, b in ((pair.actor.flat[1], other_partner.actor.flat[1]),
-                 (pair.critic.flat[[1, 3]], other_partner.critic.flat[[1, 3]])):  # fmt: skip
+    for a, b in (
+        (pair.actor.flat[1], other_partner.actor.flat[1]),
+        (pair.critic.flat[[1, 3]], other_partner.critic.flat[[1, 3]]),
+    ):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     np.testing.assert_array_equal(pair.buffer.observations[1], other_partner.buffer.observations[1])
     assert not torch.allclose(pair.actor.flat[0], pair.actor.flat[1])
@@ -223,10 +225,14 @@ def test_the_kernel_refuses_inputs_it_would_misread() -> None:
     agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True)).learn(100)
     index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent._noise(64)
     params = agent.params.clone()
-    bad = [(index.int(), None, noise, "index must be"), (index[:, :32], None, noise, "index must be"),
-           (index + agent.buffer.size, None, noise, "outside the 100 stored"), (index, None, noise.double(), "noise"),
-           (index, torch.zeros(2, 64, dtype=torch.float64), noise, "rewards"),
-           (index, torch.zeros(2, 32), noise, "rewards")]  # fmt: skip
+    bad = [
+        (index.int(), None, noise, "index must be"),
+        (index[:, :32], None, noise, "index must be"),
+        (index + agent.buffer.size, None, noise, "outside the 100 stored"),
+        (index, None, noise.double(), "noise"),
+        (index, torch.zeros(2, 64, dtype=torch.float64), noise, "rewards"),
+        (index, torch.zeros(2, 32), noise, "rewards"),
+    ]
     for args in bad:
         with pytest.raises(ValueError, match=args[-1]):
             agent._native_step(args[0], None, args[1], args[2])

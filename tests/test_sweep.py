@@ -26,15 +26,33 @@ def ray_address(tmp_path_factory):
         port = probe.getsockname()[1]
     temp = tmp_path_factory.mktemp("ray")
     ray = [sys.executable, "-m", "ray.scripts.scripts"]
-    subprocess.run([*ray, "start", "--head", f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
-                    "--disable-usage-stats", f"--temp-dir={temp}"], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            *ray,
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            f"--temp-dir={temp}",
+        ],
+        check=True,
+        capture_output=True,
+    )
     yield f"127.0.0.1:{port}"
     subprocess.run([*ray, "stop", "--force"], capture_output=True)
 
 
 def sweep(*args: str, env: dict, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "transfer.sweep", *args], capture_output=True, text=True, env=env,
-                          cwd=ROOT, **kwargs)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "transfer.sweep", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        **kwargs,
+    )
 
 
 @pytest.fixture()
@@ -43,10 +61,19 @@ def registry_env(tmp_path):
 
 
 def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
-    spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1],
-                       "set": {"sac.batch_size": 128}, "grid": {"learner.obs_indices": ["all", "torso"]},
-                       "variants": [{"name": "fresh", "set": {"learner.agent_samples": "fresh"}},
-                                    {"name": "plain", "set": {}}]})  # fmt: skip
+    spec = parse_spec(
+        {
+            "experiments": ["reward", "data"],
+            "budget": "smoke",
+            "seeds": [0, 1],
+            "set": {"sac.batch_size": 128},
+            "grid": {"learner.obs_indices": ["all", "torso"]},
+            "variants": [
+                {"name": "fresh", "set": {"learner.agent_samples": "fresh"}},
+                {"name": "plain", "set": {}},
+            ],
+        }
+    )
     cells = spec.cells()
     assert len(cells) == 2 * 2 * 2 * 2
     assert cells[0].name == "reward-fresh_obs_indices=all-seed0"
@@ -60,13 +87,20 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
         command[1:4] == ["-m", "transfer.reward", "--seeds"]
         and "learner.obs_indices=all" in command
     )
-    for bad, message in (({"grid": {"learner.nope": [1]}}, "no setting 'nope'"),
-                         ({"population": "yes"}, "population is true or false"),
-                         ({"experiments": ["data"], "variants": [{"name": "v", "set": {}, "experiments": ["reward"]}]},
-                          "its experiments must be some of"),
-                         ({"set": {"learner.obs_indices": "legs"}}, "one of no_contacts, torso"),
-                         ({"experiments": ["both"]}, "experiments must be some of"),
-                         ({"set": {"learner.iterations": 3}}, "set schedule.irl_iterations")):  # fmt: skip
+    for bad, message in (
+        ({"grid": {"learner.nope": [1]}}, "no setting 'nope'"),
+        ({"population": "yes"}, "population is true or false"),
+        (
+            {
+                "experiments": ["data"],
+                "variants": [{"name": "v", "set": {}, "experiments": ["reward"]}],
+            },
+            "its experiments must be some of",
+        ),
+        ({"set": {"learner.obs_indices": "legs"}}, "one of no_contacts, torso"),
+        ({"experiments": ["both"]}, "experiments must be some of"),
+        ({"set": {"learner.iterations": 3}}, "set schedule.irl_iterations"),
+    ):
         with pytest.raises(SweepError, match=message):
             parse_spec(bad)
 
@@ -74,8 +108,15 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
 def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_in_their_experiments() -> (
     None
 ):
-    spec = parse_spec({"experiments": ["reward", "data"], "budget": "smoke", "seeds": [0, 1, 5],
-                       "population": True, "grid": {"learner.obs_indices": ["all", "torso"]}})  # fmt: skip
+    spec = parse_spec(
+        {
+            "experiments": ["reward", "data"],
+            "budget": "smoke",
+            "seeds": [0, 1, 5],
+            "population": True,
+            "grid": {"learner.obs_indices": ["all", "torso"]},
+        }
+    )
     cells = spec.cells()
     assert [c.name for c in cells[:2]] == [
         "reward-obs_indices=all-seeds0+1+5",
@@ -89,9 +130,24 @@ def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_i
 def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     tmp_path, ray_address, registry_env
 ) -> None:
-    result = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
-                   "learner.obs_indices=all,torso", "--out", str(tmp_path / "sweep"), "--address", ray_address,
-                   "--no-progress", env=registry_env, timeout=600)  # fmt: skip
+    result = sweep(
+        "run",
+        "--experiments",
+        "data",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "--grid",
+        "learner.obs_indices=all,torso",
+        "--out",
+        str(tmp_path / "sweep"),
+        "--address",
+        ray_address,
+        "--no-progress",
+        env=registry_env,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     folder = tmp_path / "sweep"
     cells = json.loads((folder / "sweep.json").read_text())["cells"]
@@ -114,9 +170,24 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     assert status.stdout.startswith("2 done, 0 running") and "of the ground truth" in status.stdout
     # The rewards went to the registry this shell names, although the Ray workers were started elsewhere.
     assert (tmp_path / "registry" / "data_transfer-DisabledAnt-v0-seed0").is_dir()
-    again = sweep("run", "--experiments", "data", "--budget", "smoke", "--seeds", "0", "--grid",
-                  "learner.obs_indices=all,torso", "--out", str(folder), "--address", ray_address,
-                  "--no-progress", env=registry_env, timeout=120)  # fmt: skip
+    again = sweep(
+        "run",
+        "--experiments",
+        "data",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "--grid",
+        "learner.obs_indices=all,torso",
+        "--out",
+        str(folder),
+        "--address",
+        ray_address,
+        "--no-progress",
+        env=registry_env,
+        timeout=120,
+    )
     assert again.returncode == 0 and "2 of 2 runs finished" in again.stdout  # nothing run twice
     other = sweep("run", "--experiments", "reward", "--out", str(folder), env=registry_env)
     assert other.returncode == 2 and "holds another sweep" in other.stderr
@@ -126,8 +197,23 @@ def test_killed_sweep_resumes_its_runs_from_their_checkpoints(
     tmp_path, ray_address, registry_env
 ) -> None:
     folder = tmp_path / "sweep"
-    args = [sys.executable, "-m", "transfer.sweep", "run", "--experiments", "reward", "--budget", "smoke",
-            "--seeds", "0", "--out", str(folder), "--address", ray_address, "--no-progress"]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "transfer.sweep",
+        "run",
+        "--experiments",
+        "reward",
+        "--budget",
+        "smoke",
+        "--seeds",
+        "0",
+        "--out",
+        str(folder),
+        "--address",
+        ray_address,
+        "--no-progress",
+    ]
     driver = subprocess.Popen(
         args, env=registry_env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -161,10 +247,12 @@ def test_killed_sweep_resumes_its_runs_from_their_checkpoints(
 
 def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     (tmp_path / "bad.toml").write_text("budget = [")
-    for args, message in ((("run", str(tmp_path / "missing.toml")), "no such sweep spec"),
-                          (("run", str(tmp_path / "bad.toml")), "not TOML"),
-                          (("run", "--grid", "learner.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
-                          (("status", str(tmp_path)), "not a sweep folder")):  # fmt: skip
+    for args, message in (
+        (("run", str(tmp_path / "missing.toml")), "no such sweep spec"),
+        (("run", str(tmp_path / "bad.toml")), "not TOML"),
+        (("run", "--grid", "learner.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
+        (("status", str(tmp_path)), "not a sweep folder"),
+    ):
         result = sweep(*args, env=registry_env)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr

@@ -44,10 +44,16 @@ def test_lemma_1_gradient_matches_finite_differences(world, features: str) -> No
     policy, _ = soft_optimal(mdp, reward(theta))
     analytic = gradient(mdp, reward, expert_occ, policy)
     eps = 1e-5
-    numeric = np.array([
-        (likelihood(mdp, reward, expert_occ, theta + eps * e) - likelihood(mdp, reward, expert_occ, theta - eps * e)) / (2 * eps)
-        for e in np.eye(theta.size)
-    ])  # fmt: skip
+    numeric = np.array(
+        [
+            (
+                likelihood(mdp, reward, expert_occ, theta + eps * e)
+                - likelihood(mdp, reward, expert_occ, theta - eps * e)
+            )
+            / (2 * eps)
+            for e in np.eye(theta.size)
+        ]
+    )
     assert np.abs(analytic).max() > 0.1
     np.testing.assert_allclose(analytic, numeric, rtol=1e-5, atol=1e-6)
 
@@ -76,8 +82,12 @@ def test_theorem_2_average_squared_gradient_falls_like_k_to_minus_half(world) ->
     mdp, _, expert_occ = world
     reward = LinearReward.state_only(mdp)
     ks = np.array([50, 100, 200, 400, 800])
-    averages = [ml_irl(mdp, reward, expert_occ, int(k), step_size=1.0 / np.sqrt(k), track_gradient=True).grad_norms_sq.mean()
-                for k in ks]  # fmt: skip
+    averages = [
+        ml_irl(
+            mdp, reward, expert_occ, int(k), step_size=1.0 / np.sqrt(k), track_gradient=True
+        ).grad_norms_sq.mean()
+        for k in ks
+    ]
     slope = np.polyfit(np.log(ks), np.log(averages), 1)[0]
     assert np.all(np.diff(averages) < 0)
     assert slope <= -0.45, slope  # O(K^-1/2); measured about -0.52 (README)

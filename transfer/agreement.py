@@ -16,8 +16,11 @@ from transfer.cli import ArgumentParser, UsageError, run
 
 
 def build_parser() -> ArgumentParser:
-    parser = ArgumentParser(prog="python -m transfer.agreement", description=__doc__.split("\n")[0].split(" (")[0],
-                            epilog="Writes RUN_DIR/agreement.json and agreement.md; see README (reward agreement).")  # fmt: skip
+    parser = ArgumentParser(
+        prog="python -m transfer.agreement",
+        description=__doc__.split("\n")[0].split(" (")[0],
+        epilog="Writes RUN_DIR/agreement.json and agreement.md; see README (reward agreement).",
+    )
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
     )

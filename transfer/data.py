@@ -57,8 +57,14 @@ def main(args) -> int:
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )
     rewards_text = f", rewards {', '.join(learned['rewards'])}" if learned["rewards"] else ""
-    write_report(pipeline, f"{METHOD_LABELS[config.method]} in {config.dst} on {config.src} demonstrations"
-                 f"{rewards_text}", outcomes, baseline, {"rewards": learned["rewards"]})  # fmt: skip
+    write_report(
+        pipeline,
+        f"{METHOD_LABELS[config.method]} in {config.dst} on {config.src} demonstrations"
+        f"{rewards_text}",
+        outcomes,
+        baseline,
+        {"rewards": learned["rewards"]},
+    )
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0

@@ -158,19 +158,40 @@ def main(args) -> int:
         meta={"policy": "policy.safetensors", "deterministic": True},
     )
     demos_sha = demos.save(out / "demos.safetensors")
-    storage.atomic_write_json(out / "provenance.json", {
-        "command": "python -m transfer.expert " + shlex.join(sys.argv[1:]),
-        "env_id": agent.env_id, "seed": args.seed, "steps": agent.steps, "sac_config": agent.state()[1]["config"],
-        "wall_time_s": round(wall, 1),
-        "machine": f"{os.cpu_count()} cores, {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, {args.threads} thread(s)",
-        "date": time.strftime("%Y-%m-%d"),
-        "return_deterministic": {"mean": float(deterministic.mean()), "std": float(deterministic.std()), "episodes": args.final_episodes},
-        "return_stochastic": {"mean": float(stochastic.mean()), "std": float(stochastic.std()), "episodes": args.final_episodes},
-        "demos": {"file": "demos.safetensors", "episodes": demos.episodes, "sha256": demos_sha,
-                  "return_mean": float(demos.returns.mean()), "return_std": float(demos.returns.std())},
-    })  # fmt: skip
-    print(f"expert: deterministic {deterministic.mean():.1f} +- {deterministic.std():.1f}, "
-          f"stochastic {stochastic.mean():.1f} +- {stochastic.std():.1f} over {args.final_episodes} episodes; wrote {out}")  # fmt: skip
+    storage.atomic_write_json(
+        out / "provenance.json",
+        {
+            "command": "python -m transfer.expert " + shlex.join(sys.argv[1:]),
+            "env_id": agent.env_id,
+            "seed": args.seed,
+            "steps": agent.steps,
+            "sac_config": agent.state()[1]["config"],
+            "wall_time_s": round(wall, 1),
+            "machine": f"{os.cpu_count()} cores, {platform.machine()}, {platform.processor() or 'cpu'}, torch {torch.__version__}, {args.threads} thread(s)",
+            "date": time.strftime("%Y-%m-%d"),
+            "return_deterministic": {
+                "mean": float(deterministic.mean()),
+                "std": float(deterministic.std()),
+                "episodes": args.final_episodes,
+            },
+            "return_stochastic": {
+                "mean": float(stochastic.mean()),
+                "std": float(stochastic.std()),
+                "episodes": args.final_episodes,
+            },
+            "demos": {
+                "file": "demos.safetensors",
+                "episodes": demos.episodes,
+                "sha256": demos_sha,
+                "return_mean": float(demos.returns.mean()),
+                "return_std": float(demos.returns.std()),
+            },
+        },
+    )
+    print(
+        f"expert: deterministic {deterministic.mean():.1f} +- {deterministic.std():.1f}, "
+        f"stochastic {stochastic.mean():.1f} +- {stochastic.std():.1f} over {args.final_episodes} episodes; wrote {out}"
+    )
     return 0
 
 

@@ -89,8 +89,13 @@ def main(args) -> int:
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="python -m transfer.heatmap", description=__doc__.split("\n")[0])
     parser.add_argument("--reward", required=True, help="registry reward, NAME or NAME@VERSION")
-    parser.add_argument("--features", nargs="+", default=None, metavar="X,Y",
-                        help="feature pairs (names from envs.ant.OBSERVATION_NAMES or indices); default: torso_vx,torso_vy torso_z,torso_vx")  # fmt: skip
+    parser.add_argument(
+        "--features",
+        nargs="+",
+        default=None,
+        metavar="X,Y",
+        help="feature pairs (names from envs.ant.OBSERVATION_NAMES or indices); default: torso_vx,torso_vy torso_z,torso_vx",
+    )
     parser.add_argument(
         "--demos",
         type=Path,

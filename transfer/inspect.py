@@ -34,8 +34,12 @@ def run_states(
     """States visited by each finished destination stage's final policies: label -> (S, obs)."""
     config = storage.read_json(run_dir / "config.json")
     states = {}
-    for stage in tqdm(sorted((run_dir / "stages").glob("*")), desc="playing policies", unit="stage",
-                      disable=not progress):  # fmt: skip
+    for stage in tqdm(
+        sorted((run_dir / "stages").glob("*")),
+        desc="playing policies",
+        unit="stage",
+        disable=not progress,
+    ):
         label = stage_label(stage.name.split("_", 1)[-1])
         if label is None or not (stage / "done.json").exists():
             continue
@@ -61,8 +65,11 @@ def expert_mean_state(config: dict) -> np.ndarray:
 
 
 def build_parser() -> ArgumentParser:
-    parser = ArgumentParser(prog="python -m transfer.inspect", description=__doc__.split("\n")[0],
-                            epilog="Writes RUN_DIR/inspect.json and inspect.md.")  # fmt: skip
+    parser = ArgumentParser(
+        prog="python -m transfer.inspect",
+        description=__doc__.split("\n")[0],
+        epilog="Writes RUN_DIR/inspect.json and inspect.md.",
+    )
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
     )
@@ -91,17 +98,32 @@ def main(args) -> int:
     everything = np.concatenate(list(states.values()))
     reference = expert_mean_state(config)
     attributions = [attribute(net, everything, reference) for net in nets]
-    lines = [f"## Where the learned rewards disagree with the true reward in {envs.resolve_env_id(config['dst'])}", "",
-             f"States of {', '.join(states)} ({args.episodes} episodes per policy, {len(everything)} states); "
-             "each entry group's share of the disagreement d = z(learned) - z(true state reward), by gradient x input "
-             "from the expert's mean state (shares sum to 1; negative: that group pulls against the disagreement).",
-             "", markdown(refs, attributions)]  # fmt: skip
+    lines = [
+        f"## Where the learned rewards disagree with the true reward in {envs.resolve_env_id(config['dst'])}",
+        "",
+        f"States of {', '.join(states)} ({args.episodes} episodes per policy, {len(everything)} states); "
+        "each entry group's share of the disagreement d = z(learned) - z(true state reward), by gradient x input "
+        "from the expert's mean state (shares sum to 1; negative: that group pulls against the disagreement).",
+        "",
+        markdown(refs, attributions),
+    ]
     (run_dir / "inspect.md").write_text("\n".join(lines) + "\n")
-    storage.atomic_write_json(run_dir / "inspect.json", {
-        "rewards": refs, "policies": list(states), "episodes": args.episodes, "seed": args.seed,
-        "groups": [a.grouped() for a in attributions], "correlation": [a.correlation for a in attributions],
-        "shares": [dict(zip(OBSERVATION_NAMES, map(float, a.shares), strict=True)) for a in attributions],
-        "group_entries": GROUPS})  # fmt: skip
+    storage.atomic_write_json(
+        run_dir / "inspect.json",
+        {
+            "rewards": refs,
+            "policies": list(states),
+            "episodes": args.episodes,
+            "seed": args.seed,
+            "groups": [a.grouped() for a in attributions],
+            "correlation": [a.correlation for a in attributions],
+            "shares": [
+                dict(zip(OBSERVATION_NAMES, map(float, a.shares), strict=True))
+                for a in attributions
+            ],
+            "group_entries": GROUPS,
+        },
+    )
     print("\n".join(lines))
     return 0
 

@@ -65,8 +65,12 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--inputs", choices=["state", "state_action"], default="state", help="r(s) or r(s, a)"
     )
-    parser.add_argument("--method", choices=[m for m in METHODS if METHODS[m].learns_reward],
-                        default="ml_irl", help="the reward learner")  # fmt: skip
+    parser.add_argument(
+        "--method",
+        choices=[m for m in METHODS if METHODS[m].learns_reward],
+        default="ml_irl",
+        help="the reward learner",
+    )
     parser.add_argument("--name", default=None, help="registry name (default: METHOD-ENV-seedS)")
     parser.add_argument(
         "--held-out-episodes", type=int, default=5, help="fresh agent episodes for the correlation"
@@ -117,8 +121,12 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
-        config = LearnerConfig(iterations=args.iterations, sac_steps=args.sac_steps, reward_inputs=args.inputs,
-                             agent_episodes=max(1, min(5, args.sac_steps // 500)))  # fmt: skip
+        config = LearnerConfig(
+            iterations=args.iterations,
+            sac_steps=args.sac_steps,
+            reward_inputs=args.inputs,
+            agent_episodes=max(1, min(5, args.sac_steps // 500)),
+        )
         config.sac.compile = not args.eager
         try:
             learner = METHODS[args.method](args.env, demos, args.seeds, config)
@@ -139,25 +147,49 @@ def main(args) -> int:
     )
     registry, results = Registry(), []
     for member, seed in enumerate(learner.agent.seeds):
-        scores = score(learner.agent.policy(member), [learner.reward_net(member)], args.env,
-                       episodes=args.held_out_episodes, seed=5_000_000)  # fmt: skip
-        held_out = {"correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
-                    "states": len(scores.true_rewards)}  # fmt: skip
+        scores = score(
+            learner.agent.policy(member),
+            [learner.reward_net(member)],
+            args.env,
+            episodes=args.held_out_episodes,
+            seed=5_000_000,
+        )
+        held_out = {
+            "correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
+            "states": len(scores.true_rewards),
+        }
         name = args.name or f"{args.method}-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
         artifact = learner.export(
             registry, name, member=member, metrics={"held_out_correlation": held_out["correlation"]}
         )
-        results.append({"seed": seed, "reward": artifact.ref, "held_out_correlation": held_out["correlation"],
-                        "held_out_states": held_out["states"]})  # fmt: skip
-        print(f"seed {seed}: {artifact.ref}, correlation with the true reward on {held_out['states']} held-out "
-              f"agent states: {held_out['correlation']:.3f}")  # fmt: skip
-    storage.atomic_write_json(out / "result.json", {
-        "command": shlex.join(["python", "-m", "transfer.irl", *sys.argv[1:]]), "env_id": learner.agent.env_id,
-        "iterations": learner.iteration, "inputs": learner.spec.inputs, "results": results,
-        "mean_held_out_correlation": float(np.mean([r["held_out_correlation"] for r in results])),
-        "wall_time_s_this_process": round(time.time() - started, 1), "date": time.strftime("%Y-%m-%d"),
-        "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {args.threads} thread(s)",
-    })  # fmt: skip
+        results.append(
+            {
+                "seed": seed,
+                "reward": artifact.ref,
+                "held_out_correlation": held_out["correlation"],
+                "held_out_states": held_out["states"],
+            }
+        )
+        print(
+            f"seed {seed}: {artifact.ref}, correlation with the true reward on {held_out['states']} held-out "
+            f"agent states: {held_out['correlation']:.3f}"
+        )
+    storage.atomic_write_json(
+        out / "result.json",
+        {
+            "command": shlex.join(["python", "-m", "transfer.irl", *sys.argv[1:]]),
+            "env_id": learner.agent.env_id,
+            "iterations": learner.iteration,
+            "inputs": learner.spec.inputs,
+            "results": results,
+            "mean_held_out_correlation": float(
+                np.mean([r["held_out_correlation"] for r in results])
+            ),
+            "wall_time_s_this_process": round(time.time() - started, 1),
+            "date": time.strftime("%Y-%m-%d"),
+            "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {args.threads} thread(s)",
+        },
+    )
     return 0
 
 

@@ -27,7 +27,11 @@ def readouts(kind: str, method: str) -> dict[str, str]:
     """The read-outs of a run of ``kind`` (stage name without its number -> label); the first
     is the headline."""
     if kind == "reward_transfer":
-        return {"sac_learned_reward": "SAC on the learned reward",
-                "sac_oracle_reward": "SAC on the oracle-selected reward (picked by true return)"}  # fmt: skip
-    return {f"{method}_destination": f"{METHOD_LABELS[method]} agent",
-            "sac_learned_reward": "SAC retrained on the learned reward"}  # fmt: skip
+        return {
+            "sac_learned_reward": "SAC on the learned reward",
+            "sac_oracle_reward": "SAC on the oracle-selected reward (picked by true return)",
+        }
+    return {
+        f"{method}_destination": f"{METHOD_LABELS[method]} agent",
+        "sac_learned_reward": "SAC retrained on the learned reward",
+    }

@@ -34,11 +34,19 @@ from transfer.methods import METHOD_LABELS, POLICY_ONLY, readouts
 
 
 def build_parser() -> ArgumentParser:
-    parser = ArgumentParser(prog="python -m transfer.reward", description=__doc__.split("\n")[0],
-                            epilog="Budgets and every setting: see README (Transfer experiments).")  # fmt: skip
+    parser = ArgumentParser(
+        prog="python -m transfer.reward",
+        description=__doc__.split("\n")[0],
+        epilog="Budgets and every setting: see README (Transfer experiments).",
+    )
     add_common_arguments(parser)
-    parser.add_argument("--reward", nargs="+", default=None, metavar="NAME[@VERSION]",
-                        help="registry reward(s) to transfer instead of learning one (one per seed, or one for all)")  # fmt: skip
+    parser.add_argument(
+        "--reward",
+        nargs="+",
+        default=None,
+        metavar="NAME[@VERSION]",
+        help="registry reward(s) to transfer instead of learning one (one per seed, or one for all)",
+    )
     return parser
 
 

@@ -85,8 +85,19 @@ class Cell:
             for key, value in self.overrides.items()
             for arg in ("--set", f"{key}={encode(value)}")
         ]
-        return [sys.executable, "-m", EXPERIMENTS[self.experiment], "--seeds", *map(str, self.seeds), "--budget", budget,
-                *sets, "--out", str(folder), "--no-progress"]  # fmt: skip
+        return [
+            sys.executable,
+            "-m",
+            EXPERIMENTS[self.experiment],
+            "--seeds",
+            *map(str, self.seeds),
+            "--budget",
+            budget,
+            *sets,
+            "--out",
+            str(folder),
+            "--no-progress",
+        ]
 
 
 @dataclass(frozen=True)
@@ -184,8 +195,9 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
             raise SweepError(
                 f"variant {variant['name']}: its experiments must be some of {experiments}"
             )
-    sweep = Sweep(list(experiments), budget, list(seeds), population, document.get("set", {}), grid,
-                  variants)  # fmt: skip
+    sweep = Sweep(
+        list(experiments), budget, list(seeds), population, document.get("set", {}), grid, variants
+    )
     for _, overrides, _ in sweep.settings():
         check_overrides(overrides, budget)
     return sweep
@@ -209,8 +221,13 @@ def check_overrides(overrides: dict[str, Any], budget: str) -> None:
 def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
     """Write ``sweep.json`` (or check that the folder holds this very sweep); returns its cells."""
     cells = sweep.cells()
-    document = {"sweep": asdict(sweep), "cells": [
-        {**asdict(c), "command": c.command(folder / "cells" / c.name, sweep.budget)[1:]} for c in cells]}  # fmt: skip
+    document = {
+        "sweep": asdict(sweep),
+        "cells": [
+            {**asdict(c), "command": c.command(folder / "cells" / c.name, sweep.budget)[1:]}
+            for c in cells
+        ],
+    }
     path = folder / "sweep.json"
     if path.exists():
         previous = storage.read_json(path)
@@ -254,8 +271,14 @@ def run_cell(folder: str, command: list[str]) -> int:
         else:
             command = [sys.executable, *command[1:]]
         with open(f"{folder}.log", "a") as log:
-            code = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                  preexec_fn=_die_with_parent, check=False).returncode  # fmt: skip
+            code = subprocess.run(
+                command,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                preexec_fn=_die_with_parent,
+                check=False,
+            ).returncode
         failed = Path(f"{folder}.failed")
         if code:
             failed.write_text(f"exit code {code}; see {folder}.log\n")
@@ -293,8 +316,14 @@ def finalize(folder: Path) -> None:
         metrics.unlink()
 
 
-def execute(folder: Path, sweep: Sweep, cells: list[Cell], address: str | None, parallel: int | None,
-            progress: bool) -> dict[str, int]:  # fmt: skip
+def execute(
+    folder: Path,
+    sweep: Sweep,
+    cells: list[Cell],
+    address: str | None,
+    parallel: int | None,
+    progress: bool,
+) -> dict[str, int]:
     """Every unfinished cell as a Ray task; returns each cell's exit code."""
     import ray
     from tqdm import tqdm
@@ -309,15 +338,29 @@ def execute(folder: Path, sweep: Sweep, cells: list[Cell], address: str | None, 
         for k in ("TRANSFER_REWARDS_DIR", "XDG_DATA_HOME", "CXX")
         if k in os.environ
     }
-    ray.init(**options, include_dashboard=False, log_to_driver=False, configure_logging=False,
-             runtime_env={"env_vars": passed})  # fmt: skip
+    ray.init(
+        **options,
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        runtime_env={"env_vars": passed},
+    )
     try:
         task = ray.remote(num_cpus=1, max_retries=3)(run_cell)
-        pending = {task.remote(str(folder / "cells" / c.name), c.command(folder / "cells" / c.name, sweep.budget)): c
-                   for c in todo}  # fmt: skip
+        pending = {
+            task.remote(
+                str(folder / "cells" / c.name), c.command(folder / "cells" / c.name, sweep.budget)
+            ): c
+            for c in todo
+        }
         codes = {}
-        with tqdm(total=len(cells), initial=len(cells) - len(todo), unit="run", desc="sweep",
-                  disable=not progress) as bar:  # fmt: skip
+        with tqdm(
+            total=len(cells),
+            initial=len(cells) - len(todo),
+            unit="run",
+            desc="sweep",
+            disable=not progress,
+        ) as bar:
             while pending:
                 (done,), _ = ray.wait(list(pending), num_returns=1)
                 cell = pending.pop(done)
@@ -392,13 +435,24 @@ def report(folder: Path) -> str:
 
     sweep, cells = load(folder)
     finished = [c for c in cells if (folder / "cells" / c.name / "results.json").exists()]
-    lines = [f"# Sweep {folder.name}", "", f"Budget `{sweep.budget}`, seeds {sweep.seeds}; {len(finished)} of "
-             f"{len(cells)} runs finished. Ratio = mean true return / mean of SAC on the true reward (same seeds); "
-             "95% CI: paired percentile bootstrap over seeds (scipy.stats.bootstrap).", ""]  # fmt: skip
+    lines = [
+        f"# Sweep {folder.name}",
+        "",
+        f"Budget `{sweep.budget}`, seeds {sweep.seeds}; {len(finished)} of "
+        f"{len(cells)} runs finished. Ratio = mean true return / mean of SAC on the true reward (same seeds); "
+        "95% CI: paired percentile bootstrap over seeds (scipy.stats.bootstrap).",
+        "",
+    ]
     all_rows = []
     for experiment in sweep.experiments:
-        rows = group([row for c in finished if c.experiment == experiment
-                      for row in run_rows(folder / "cells" / c.name)])  # fmt: skip
+        rows = group(
+            [
+                row
+                for c in finished
+                if c.experiment == experiment
+                for row in run_rows(folder / "cells" / c.name)
+            ]
+        )
         names = {c.name: c.variant for c in finished}
         for row in rows:
             row_name = row.run.split(" +")[0]
@@ -456,13 +510,19 @@ def build_parser() -> ArgumentParser:
     start.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
     start.add_argument("--budget", default=None, help="smoke, quick or paper (default quick)")
     start.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0-5")
-    start.add_argument("--population", action="store_true", default=None,
-                       help="all seeds of a setting in one run")  # fmt: skip
+    start.add_argument(
+        "--population", action="store_true", default=None, help="all seeds of a setting in one run"
+    )
     start.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="for every cell"
     )
-    start.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
-                       help="every combination of these values")  # fmt: skip
+    start.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="every combination of these values",
+    )
     start.add_argument(
         "--out", type=Path, default=None, help="sweep folder (default: runs/sweep-NAME)"
     )

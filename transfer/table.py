@@ -25,8 +25,11 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
     parser.add_argument("--json", type=Path, default=None, help="write the rows as JSON here")
-    parser.add_argument("--per-run", action="store_true",
-                        help="one row per run folder (default: runs that differ only in their seeds are merged)")  # fmt: skip
+    parser.add_argument(
+        "--per-run",
+        action="store_true",
+        help="one row per run folder (default: runs that differ only in their seeds are merged)",
+    )
     return parser
 
 

@@ -38,8 +38,17 @@ def log_geometry(rec: rr.RecordingStream, geometry) -> None:
         path = f"{base}/{geom.name}"
         if geom.type == "capsule":  # Rerun's capsule starts at its origin and runs along +z
             start = pos - rotate(quat, np.array([0.0, 0.0, size[1]]))
-            rec.log(path, rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[start],
-                                        quaternions=[rr.Quaternion(xyzw=quat)], colors=[color]), static=True)  # fmt: skip
+            rec.log(
+                path,
+                rr.Capsules3D(
+                    lengths=[2 * size[1]],
+                    radii=[size[0]],
+                    translations=[start],
+                    quaternions=[rr.Quaternion(xyzw=quat)],
+                    colors=[color],
+                ),
+                static=True,
+            )
         elif geom.type == "sphere":
             rec.log(
                 path,
@@ -58,8 +67,17 @@ def log_geometry(rec: rr.RecordingStream, geometry) -> None:
                 static=True,
             )
         elif geom.type == "box":
-            rec.log(path, rr.Boxes3D(centers=[pos], half_sizes=[size[:3]], quaternions=[rr.Quaternion(xyzw=quat)],
-                                     colors=[color], fill_mode="solid"), static=True)  # fmt: skip
+            rec.log(
+                path,
+                rr.Boxes3D(
+                    centers=[pos],
+                    half_sizes=[size[:3]],
+                    quaternions=[rr.Quaternion(xyzw=quat)],
+                    colors=[color],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
 
 
 def blueprint() -> rrb.Blueprint:
@@ -119,10 +137,22 @@ def log_trajectories(rec: rr.RecordingStream, path: Path, episode: int | None = 
                     for f in frames
                 ]
             )
-            rotation = np.array([[f.transforms[b].rotation.x, f.transforms[b].rotation.y, f.transforms[b].rotation.z,
-                                  f.transforms[b].rotation.w] for f in frames])  # fmt: skip
-            rec.send_columns(f"world/{body}", indexes=[index],
-                             columns=rr.Transform3D.columns(translation=translation, quaternion=rotation))  # fmt: skip
+            rotation = np.array(
+                [
+                    [
+                        f.transforms[b].rotation.x,
+                        f.transforms[b].rotation.y,
+                        f.transforms[b].rotation.z,
+                        f.transforms[b].rotation.w,
+                    ]
+                    for f in frames
+                ]
+            )
+            rec.send_columns(
+                f"world/{body}",
+                indexes=[index],
+                columns=rr.Transform3D.columns(translation=translation, quaternion=rotation),
+            )
     return len(chosen)
 
 

@@ -80,8 +80,11 @@ def score(
             net(obs, actions if net.spec.inputs == "state_action" else None).double().numpy()
             for net in nets
         ]
-    return Scores(np.array([s[0] for s in steps]), np.array([s[3] for s in steps]),
-                  np.stack(learned) if learned else np.zeros((0, len(steps))))  # fmt: skip
+    return Scores(
+        np.array([s[0] for s in steps]),
+        np.array([s[3] for s in steps]),
+        np.stack(learned) if learned else np.zeros((0, len(steps))),
+    )
 
 
 def step_correlation(true: np.ndarray, learned: np.ndarray) -> float:
@@ -152,8 +155,15 @@ def stage_policies(stage: Path, seeds: Sequence[int], baselines: Path) -> list[P
 
     agent = SAC.load(checkpoint / "sac")
     policies = [agent.policy(member) for member in range(agent.n)]
-    save_policies(stage / "policies", policies, seeds, env_id=agent.env_id, steps=agent.steps,
-                  stage=stage.name, extracted_from=checkpoint.name)  # fmt: skip
+    save_policies(
+        stage / "policies",
+        policies,
+        seeds,
+        env_id=agent.env_id,
+        steps=agent.steps,
+        stage=stage.name,
+        extracted_from=checkpoint.name,
+    )
     return policies
 
 
@@ -206,14 +216,25 @@ def run_agreement(
         "episodes": episodes,
         "seed": seed,
         "rewards": refs,
-        "policies": [{"policy": label, "seed": member_seed, "true_return": s.true_return, "learned_returns": s.learned_returns,
-                      "step_correlation": [step_correlation(s.true_rewards, r) for r in s.learned_rewards]}
-                     for (label, member_seed, _), s in zip(candidates, scored, strict=True)],
-        "kendall_tau": [kendall_tau([s.true_return for s in scored], [s.learned_returns[k] for s in scored])
-                        for k in range(len(nets))],
+        "policies": [
+            {
+                "policy": label,
+                "seed": member_seed,
+                "true_return": s.true_return,
+                "learned_returns": s.learned_returns,
+                "step_correlation": [
+                    step_correlation(s.true_rewards, r) for r in s.learned_rewards
+                ],
+            }
+            for (label, member_seed, _), s in zip(candidates, scored, strict=True)
+        ],
+        "kendall_tau": [
+            kendall_tau([s.true_return for s in scored], [s.learned_returns[k] for s in scored])
+            for k in range(len(nets))
+        ],
         "step_correlation": [step_correlation(true_rewards, r) for r in learned_rewards],
         "notes": notes,
-    }  # fmt: skip
+    }
     storage.atomic_write_json(run_dir / "agreement.json", result)
     (run_dir / "agreement.md").write_text(markdown(result) + "\n")
     return result
@@ -255,16 +276,20 @@ def markdown(result: dict[str, Any]) -> str:
         "and by each learned reward (its return under that reward; a learned reward is defined up to shift and "
         "scale, so compare orderings, not values).",
         "",
-        "| policy | seed | true return | " + " | ".join(f"learned return, `{r}`" for r in refs) + " |",
+        "| policy | seed | true return | "
+        + " | ".join(f"learned return, `{r}`" for r in refs)
+        + " |",
         "|---|---|---|" + "---|" * len(refs),
-    ]  # fmt: skip
+    ]
     for row in result["policies"]:
         seed = "" if row["seed"] is None else str(row["seed"])
         cells = " | ".join(f"{v:.1f}" for v in row["learned_returns"])
         lines.append(f"| {row['policy']} | {seed} | {row['true_return']:.1f} | {cells} |")
     tau = " | ".join(f"{v:+.2f}" for v in result["kendall_tau"])
     corr = " | ".join(f"{v:+.2f}" for v in result["step_correlation"])
-    lines += [f"| rank agreement with the true return (Kendall's tau) | | | {tau} |",
-              f"| per-step correlation with the true reward, all these states | | | {corr} |"]  # fmt: skip
+    lines += [
+        f"| rank agreement with the true return (Kendall's tau) | | | {tau} |",
+        f"| per-step correlation with the true reward, all these states | | | {corr} |",
+    ]
     lines += [f"\n{note}" for note in result["notes"]]
     return "\n".join(lines)

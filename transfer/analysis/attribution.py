@@ -26,8 +26,22 @@ from envs.ant import OBSERVATION_NAMES, state_reward
 from rewards.nets import RewardNet
 
 #: The bodies whose contact forces the observation holds, in its order (world first).
-BODIES = ("world", "torso", "front_left_leg", "aux_1", "shin_1", "front_right_leg", "aux_2", "shin_2",
-          "back_left_leg", "aux_3", "shin_3", "back_right_leg", "aux_4", "shin_4")  # fmt: skip
+BODIES = (
+    "world",
+    "torso",
+    "front_left_leg",
+    "aux_1",
+    "shin_1",
+    "front_right_leg",
+    "aux_2",
+    "shin_2",
+    "back_left_leg",
+    "aux_3",
+    "shin_3",
+    "back_right_leg",
+    "aux_4",
+    "shin_4",
+)
 
 
 def _groups() -> dict[str, list[int]]:
@@ -91,13 +105,21 @@ def attribute(net: RewardNet, states: np.ndarray, reference: np.ndarray) -> Attr
 
 def markdown(labels: Sequence[str], attributions: Sequence[Attribution]) -> str:
     """A table: one column per reward, one row per group of entries, then the top entries."""
-    lines = ["| entries | " + " | ".join(f"`{label}`" for label in labels) + " |",
-             "|---|" + "---|" * len(labels)]  # fmt: skip
+    lines = [
+        "| entries | " + " | ".join(f"`{label}`" for label in labels) + " |",
+        "|---|" + "---|" * len(labels),
+    ]
     grouped = [a.grouped() for a in attributions]
     for name in GROUPS:
         lines.append(f"| {name} | " + " | ".join(f"{g[name]:+.2f}" for g in grouped) + " |")
-    lines.append("| learned-true correlation over these states | "
-                 + " | ".join(f"{a.correlation:+.2f}" for a in attributions) + " |")  # fmt: skip
-    lines.append("| largest single entries | "
-                 + " | ".join(", ".join(f"{n} {s:+.2f}" for n, s in a.top(4)) for a in attributions) + " |")  # fmt: skip
+    lines.append(
+        "| learned-true correlation over these states | "
+        + " | ".join(f"{a.correlation:+.2f}" for a in attributions)
+        + " |"
+    )
+    lines.append(
+        "| largest single entries | "
+        + " | ".join(", ".join(f"{n} {s:+.2f}" for n, s in a.top(4)) for a in attributions)
+        + " |"
+    )
     return "\n".join(lines)

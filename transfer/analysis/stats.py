@@ -74,9 +74,16 @@ def ratio_summary(
     per_seed = m / g
     interval = None
     if len(m) >= MIN_SEEDS_FOR_INTERVAL and not np.allclose(per_seed, per_seed[0]):
-        result = stats.bootstrap((m, g), _ratio_of_means, paired=True, vectorized=True,
-                                 confidence_level=CONFIDENCE, n_resamples=RESAMPLES,
-                                 method="percentile", rng=np.random.default_rng(seed))  # fmt: skip
+        result = stats.bootstrap(
+            (m, g),
+            _ratio_of_means,
+            paired=True,
+            vectorized=True,
+            confidence_level=CONFIDENCE,
+            n_resamples=RESAMPLES,
+            method="percentile",
+            rng=np.random.default_rng(seed),
+        )
         low, high = result.confidence_interval
         interval = (float(low), float(high))
     worst = int(np.argmin(per_seed))

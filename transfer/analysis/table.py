@@ -25,9 +25,14 @@ from transfer.methods import readouts
 #: The stages that each kind of run is read out from, with their labels; the first is the headline.
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
 #: Settings that change how a run is observed or computed, not what it learns.
-NOT_LEARNING = {"schedule.irl_record_every", "schedule.irl_checkpoint_every",
-                "schedule.curve_episodes", "schedule.eval_every", "schedule.irl_eval_every",
-                *(f"{p}.{k}" for p in ("sac", "learner.sac") for k in ("compile", "device", "flush_denormals"))}  # fmt: skip
+NOT_LEARNING = {
+    "schedule.irl_record_every",
+    "schedule.irl_checkpoint_every",
+    "schedule.curve_episodes",
+    "schedule.eval_every",
+    "schedule.irl_eval_every",
+    *(f"{p}.{k}" for p in ("sac", "learner.sac") for k in ("compile", "device", "flush_denormals")),
+}
 
 
 class TableError(TransferError):
@@ -115,9 +120,18 @@ def run_rows(run_dir: Path) -> list[Row]:
         if stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
         final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
-        rows.append(Row(run=run_dir.name, kind=config["kind"], budget=config["budget"], changes=changes(config),
-                        readout=label, summary=ratio_summary(config["seeds"], final, ground_truth),
-                        kendall_tau=float(np.mean(taus)) if taus else None, commit=commit))  # fmt: skip
+        rows.append(
+            Row(
+                run=run_dir.name,
+                kind=config["kind"],
+                budget=config["budget"],
+                changes=changes(config),
+                readout=label,
+                summary=ratio_summary(config["seeds"], final, ground_truth),
+                kendall_tau=float(np.mean(taus)) if taus else None,
+                commit=commit,
+            )
+        )
     if not rows:
         raise TableError(f"{run_dir}: no finished read-out stage")
     return rows
@@ -130,8 +144,12 @@ def group(rows: list[Row]) -> list[Row]:
     groups: list[tuple[tuple, list[Row]]] = []
     for row in rows:
         key = (row.kind, row.budget, row.changes, row.readout)
-        fits = [members for k, members in groups if k == key
-                and not {s for r in members for s in r.summary.seeds} & set(row.summary.seeds)]  # fmt: skip
+        fits = [
+            members
+            for k, members in groups
+            if k == key
+            and not {s for r in members for s in r.summary.seeds} & set(row.summary.seeds)
+        ]
         if fits:
             fits[0].append(row)
         else:
@@ -139,14 +157,23 @@ def group(rows: list[Row]) -> list[Row]:
     merged = []
     for _, members in groups:
         seeds = [s for r in members for s in r.summary.seeds]
-        summary = ratio_summary(seeds, [v for r in members for v in r.summary.method],
-                                [v for r in members for v in r.summary.ground_truth])  # fmt: skip
+        summary = ratio_summary(
+            seeds,
+            [v for r in members for v in r.summary.method],
+            [v for r in members for v in r.summary.ground_truth],
+        )
         taus = [r.kendall_tau for r in members if r.kendall_tau is not None]
         commits = sorted({r.commit for r in members if r.commit})
         name = members[0].run + (f" +{len(members) - 1}" if len(members) > 1 else "")
-        merged.append(dataclasses.replace(members[0], run=name, summary=summary,
-                                          kendall_tau=float(np.mean(taus)) if taus else None,
-                                          commit=",".join(commits) or None))  # fmt: skip
+        merged.append(
+            dataclasses.replace(
+                members[0],
+                run=name,
+                summary=summary,
+                kendall_tau=float(np.mean(taus)) if taus else None,
+                commit=",".join(commits) or None,
+            )
+        )
     return merged
 
 
@@ -160,8 +187,10 @@ def markdown(rows: list[Row]) -> str:
         s = row.summary
         interval = f"[{s.interval[0]:.2f}, {s.interval[1]:.2f}]" if s.interval else "n/a"
         tau = f"{row.kendall_tau:+.2f}" if row.kendall_tau is not None else ""
-        lines.append(f"| {row.run} | {row.kind.replace('_', ' ')} | {row.budget} | `{row.changes}` | {row.readout} | "
-                     f"{','.join(map(str, s.seeds))} | {s.method_mean:.1f} +- {s.method_std:.1f} | "
-                     f"{s.ground_truth_mean:.1f} +- {s.ground_truth_std:.1f} | **{s.ratio:.2f}** | {interval} | "
-                     f"{s.worst:.2f} (seed {s.worst_seed}) | {' '.join(f'{r:.2f}' for r in s.per_seed)} | {tau} |")  # fmt: skip
+        lines.append(
+            f"| {row.run} | {row.kind.replace('_', ' ')} | {row.budget} | `{row.changes}` | {row.readout} | "
+            f"{','.join(map(str, s.seeds))} | {s.method_mean:.1f} +- {s.method_std:.1f} | "
+            f"{s.ground_truth_mean:.1f} +- {s.ground_truth_std:.1f} | **{s.ratio:.2f}** | {interval} | "
+            f"{s.worst:.2f} (seed {s.worst_seed}) | {' '.join(f'{r:.2f}' for r in s.per_seed)} | {tau} |"
+        )
     return "\n".join(lines)

@@ -76,9 +76,14 @@ class Demonstrations:
         return cls(*(tensors[name].numpy() for name in DEMO_FIELDS), env_id=env_id, meta=meta)
 
 
-def rollout(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
-            learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None
-            ) -> Iterator[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]]:  # fmt: skip
+def rollout(
+    policy: PolicyFn,
+    env_name: str,
+    episodes: int,
+    seed: int,
+    recorder=None,
+    learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, float, np.ndarray]]:
     """Yield (episode, obs, action, true reward, next obs) over whole episodes (episode k reset
     with ``seed + k``). Each step also goes to ``recorder`` (a ``TrajectoryWriter``) when given,
     with ``learned_reward(obs, action)`` when that is given too."""
@@ -108,8 +113,14 @@ def rollout(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=
             obs, done, step = next_obs, terminated or truncated, step + 1
 
 
-def collect(policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dict[str, Any] | None = None,
-            recorder=None) -> Demonstrations:  # fmt: skip
+def collect(
+    policy: PolicyFn,
+    env_name: str,
+    episodes: int,
+    seed: int,
+    meta: dict[str, Any] | None = None,
+    recorder=None,
+) -> Demonstrations:
     """Whole episodes of ``policy`` as demonstrations (see ``rollout``)."""
     rows: list[list[tuple]] = [[] for _ in range(episodes)]
     for episode, *transition in rollout(policy, env_name, episodes, seed, recorder):
@@ -122,8 +133,14 @@ def collect(policy: PolicyFn, env_name: str, episodes: int, seed: int, meta: dic
     )
 
 
-def evaluate(policy: PolicyFn, env_name: str, episodes: int, seed: int, recorder=None,
-             learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None) -> np.ndarray:  # fmt: skip
+def evaluate(
+    policy: PolicyFn,
+    env_name: str,
+    episodes: int,
+    seed: int,
+    recorder=None,
+    learned_reward: Callable[[np.ndarray, np.ndarray], float] | None = None,
+) -> np.ndarray:
     """True undiscounted returns of ``episodes`` episodes of ``policy`` (see ``rollout``)."""
     returns = np.zeros(episodes)
     for episode, _, _, reward, _ in rollout(

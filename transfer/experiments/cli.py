@@ -74,10 +74,19 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         metavar="RUN_DIR",
         help="continue a run from its folder",
     )
-    parser.add_argument("--method", choices=list(METHOD_LABELS), default="ml_irl",
-                        help="the learner (bc: data transfer only)")  # fmt: skip
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override any setting, e.g. learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")  # fmt: skip
+    parser.add_argument(
+        "--method",
+        choices=list(METHOD_LABELS),
+        default="ml_irl",
+        help="the learner (bc: data transfer only)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any setting, e.g. learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -108,10 +117,18 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         if not Path(args.demos).exists():
             raise UsageError(f"--demos {args.demos}: no such file")
         load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
-    config = default_config(kind, args.budget, src=args.src, dst=args.dst, seeds=list(args.seeds),
-                            demos=str(args.demos), demo_episodes=args.demo_episodes,
-                            reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
-                            threads=args.threads, method=args.method)  # fmt: skip
+    config = default_config(
+        kind,
+        args.budget,
+        src=args.src,
+        dst=args.dst,
+        seeds=list(args.seeds),
+        demos=str(args.demos),
+        demo_episodes=args.demo_episodes,
+        reward=reward_versions(args.reward) if getattr(args, "reward", None) else None,
+        threads=args.threads,
+        method=args.method,
+    )
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep:

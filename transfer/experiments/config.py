@@ -72,15 +72,42 @@ class Budget:
 
 BUDGETS = {
     # End to end in well under 3 minutes on 2 cores: used by the tests.
-    "smoke": Budget(irl_iterations=2, sac_steps=500, transfer_steps=1_000, eval_every=500, eval_episodes=2,
-                    curve_episodes=1, irl_eval_every=1, irl_checkpoint_every=1, irl_record_every=1),
+    "smoke": Budget(
+        irl_iterations=2,
+        sac_steps=500,
+        transfer_steps=1_000,
+        eval_every=500,
+        eval_episodes=2,
+        curve_episodes=1,
+        irl_eval_every=1,
+        irl_checkpoint_every=1,
+        irl_record_every=1,
+    ),
     # A fifth of the paper's ML-IRL iterations, 150k destination steps.
-    "quick": Budget(irl_iterations=100, sac_steps=2_500, transfer_steps=150_000, eval_every=15_000, eval_episodes=20,
-                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=50),
+    "quick": Budget(
+        irl_iterations=100,
+        sac_steps=2_500,
+        transfer_steps=150_000,
+        eval_every=15_000,
+        eval_episodes=20,
+        curve_episodes=5,
+        irl_eval_every=10,
+        irl_checkpoint_every=10,
+        irl_record_every=50,
+    ),
     # The reference configuration: 500 iterations of 2,500 steps, 250k destination steps.
-    "paper": Budget(irl_iterations=500, sac_steps=2_500, transfer_steps=250_000, eval_every=10_000, eval_episodes=20,
-                    curve_episodes=5, irl_eval_every=10, irl_checkpoint_every=10, irl_record_every=100),
-}  # fmt: skip
+    "paper": Budget(
+        irl_iterations=500,
+        sac_steps=2_500,
+        transfer_steps=250_000,
+        eval_every=10_000,
+        eval_episodes=20,
+        curve_episodes=5,
+        irl_eval_every=10,
+        irl_checkpoint_every=10,
+        irl_record_every=100,
+    ),
+}
 
 
 # ML-IRL settings that come from the schedule, and the schedule setting to change instead.

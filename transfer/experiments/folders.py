@@ -44,8 +44,10 @@ class Run:
         self.config, self.dir, self.progress = config, run_dir, progress
         # Every command that worked on the run, the one that started it first.
         commands = run_dir / "commands.json"
-        self.commands = [*(storage.read_json(commands) if commands.exists() else []),
-                         shlex.join([*prog.split(), *sys.argv[1:]])]  # fmt: skip
+        self.commands = [
+            *(storage.read_json(commands) if commands.exists() else []),
+            shlex.join([*prog.split(), *sys.argv[1:]]),
+        ]
         storage.atomic_write_json(commands, self.commands)
         self.log = write_jsonl(run_dir / "metrics.jsonl")
         self.started = time.time()

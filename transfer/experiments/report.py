@@ -35,26 +35,47 @@ def write_report(
     curves.png. ``readouts`` maps a label to a stage result; the first is the headline. Without
     learned rewards (``extra["rewards"]`` empty: BC) there is no agreement to compute."""
     cfg = run.config
-    summaries = {label: {mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
-                         for mode in MODES} for label, result in readouts.items()}  # fmt: skip
+    summaries = {
+        label: {
+            mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
+            for mode in MODES
+        }
+        for label, result in readouts.items()
+    }
     headline = next(iter(readouts))
     paper_ratio = PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]
     results = {
-        "kind": cfg.kind, "src": envs.resolve_env_id(cfg.src), "dst": envs.resolve_env_id(cfg.dst), "seeds": cfg.seeds,
-        "budget": cfg.budget, "episodes_per_evaluation": cfg.schedule.eval_episodes,
+        "kind": cfg.kind,
+        "src": envs.resolve_env_id(cfg.src),
+        "dst": envs.resolve_env_id(cfg.dst),
+        "seeds": cfg.seeds,
+        "budget": cfg.budget,
+        "episodes_per_evaluation": cfg.schedule.eval_episodes,
         "reward_features": reward_features(cfg.learner.obs_indices),
         "headline": headline,
-        "results": {label: {mode: summary.to_json() for mode, summary in by_mode.items()}
-                    for label, by_mode in summaries.items()},
-        "method": cfg.method, "paper": {"ml_irl": PAPER_TABLE_2[cfg.kind], "ground_truth": PAPER_TABLE_2["ground_truth"], "ratio": paper_ratio},
-        "curves": {"ground_truth": baseline["curve"], **{label: r["curve"] for label, r in readouts.items()}},
+        "results": {
+            label: {mode: summary.to_json() for mode, summary in by_mode.items()}
+            for label, by_mode in summaries.items()
+        },
+        "method": cfg.method,
+        "paper": {
+            "ml_irl": PAPER_TABLE_2[cfg.kind],
+            "ground_truth": PAPER_TABLE_2["ground_truth"],
+            "ratio": paper_ratio,
+        },
+        "curves": {
+            "ground_truth": baseline["curve"],
+            **{label: r["curve"] for label, r in readouts.items()},
+        },
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
-        "date": time.strftime("%Y-%m-%d"), "project_version": __version__, "project_commit": project_commit(),
+        "date": time.strftime("%Y-%m-%d"),
+        "project_version": __version__,
+        "project_commit": project_commit(),
         "command": run.commands[0],
         "resumed_with": run.commands[1:],
         **extra,
-    }  # fmt: skip
+    }
     storage.atomic_write_json(run.dir / "results.json", results)
     title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
     best = summaries[headline]["deterministic"]
@@ -71,26 +92,40 @@ def write_report(
         "",
         "| read-out | policy | return | ground-truth SAC | ratio | 95% CI | worst seed | paper ratio |",
         "|---|---|---|---|---|---|---|---|",
-    ]  # fmt: skip
+    ]
     for label, by_mode in summaries.items():
         for mode, row in by_mode.items():
             interval = f"[{row.interval[0]:.2f}, {row.interval[1]:.2f}]" if row.interval else "n/a"
-            lines.append(f"| {label} | {mode} | {row.method_mean:.1f} +- {row.method_std:.1f} | "
-                         f"{row.ground_truth_mean:.1f} +- {row.ground_truth_std:.1f} | {row.ratio:.2f} | {interval} | "
-                         f"{row.worst:.2f} (seed {row.worst_seed}) | {paper_ratio:.2f} |")  # fmt: skip
-    lines += ["", "Per seed (deterministic policy): true return, and its ratio to the same seed's ground truth.", "",
-              "| seed | ground-truth SAC | " + " | ".join(summaries) + " |", "|---|---|" + "---|" * len(summaries)]  # fmt: skip
+            lines.append(
+                f"| {label} | {mode} | {row.method_mean:.1f} +- {row.method_std:.1f} | "
+                f"{row.ground_truth_mean:.1f} +- {row.ground_truth_std:.1f} | {row.ratio:.2f} | {interval} | "
+                f"{row.worst:.2f} (seed {row.worst_seed}) | {paper_ratio:.2f} |"
+            )
+    lines += [
+        "",
+        "Per seed (deterministic policy): true return, and its ratio to the same seed's ground truth.",
+        "",
+        "| seed | ground-truth SAC | " + " | ".join(summaries) + " |",
+        "|---|---|" + "---|" * len(summaries),
+    ]
     for i, seed in enumerate(cfg.seeds):
-        cells = [f"{by_mode['deterministic'].method[i]:.1f} ({by_mode['deterministic'].per_seed[i]:.2f})"
-                 for by_mode in summaries.values()]  # fmt: skip
+        cells = [
+            f"{by_mode['deterministic'].method[i]:.1f} ({by_mode['deterministic'].per_seed[i]:.2f})"
+            for by_mode in summaries.values()
+        ]
         lines.append(f"| {seed} | {best.ground_truth[i]:.1f} | " + " | ".join(cells) + " |")
     resumed = (
         f" (resumed {len(run.commands) - 1} time(s), last with `{run.commands[-1]}`)"
         if run.commands[1:]
         else ""
     )
-    lines += ["", f"Method: {method}.", f"Command: `{results['command']}`{resumed}", f"Machine: {results['machine']}; wall time "
-              f"{results['wall_time_s'] / 60:.1f} min; {results['date']}."]  # fmt: skip
+    lines += [
+        "",
+        f"Method: {method}.",
+        f"Command: `{results['command']}`{resumed}",
+        f"Machine: {results['machine']}; wall time "
+        f"{results['wall_time_s'] / 60:.1f} min; {results['date']}.",
+    ]
     if cfg.budget != "paper":
         lines += ["", paper_budget_note(cfg)]
     if extra.get("rewards"):  # a policy-only method (BC) has no reward to compare with the true one
@@ -122,16 +157,20 @@ def paper_budget_note(cfg) -> str:
         r for r in rows if r["kind"] == cfg.kind and r["budget"] == "paper" and r["changes"] == ours
     ]
     if not match:
-        return (f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations), and no paper-budget run with "
-                f"these settings (`{ours}`) is committed yet (results/table2.json).")  # fmt: skip
+        return (
+            f"Budget `{cfg.budget}` is not the paper's (500 ML-IRL iterations), and no paper-budget run with "
+            f"these settings (`{ours}`) is committed yet (results/table2.json)."
+        )
     notes = []
     for row in match:
         s = row["summary"]
         interval = (
             f", 95% CI [{s['interval'][0]:.2f}, {s['interval'][1]:.2f}]" if s["interval"] else ""
         )
-        notes.append(f"{s['ratio']:.2f}{interval}, worst seed {s['worst']:.2f} ({row['readout']}, seeds "
-                     f"{', '.join(map(str, s['seeds']))}, run {row['run']})")  # fmt: skip
+        notes.append(
+            f"{s['ratio']:.2f}{interval}, worst seed {s['worst']:.2f} ({row['readout']}, seeds "
+            f"{', '.join(map(str, s['seeds']))}, run {row['run']})"
+        )
     return (
         f"Budget `{cfg.budget}` is not the paper's; with these settings the `paper` budget gave "
         + "; ".join(notes)

@@ -124,8 +124,12 @@ def train_and_evaluate(
     else:
         agent, curve = SAC(env, cfg.seeds, cfg.sac), []
     while agent.steps < schedule.transfer_steps:
-        agent.learn(min(schedule.eval_every, schedule.transfer_steps - agent.steps), reward_fn=reward_fn,
-                    progress=run.progress, log=lambda r: run.log({"stage": stage, **r}))  # fmt: skip
+        agent.learn(
+            min(schedule.eval_every, schedule.transfer_steps - agent.steps),
+            reward_fn=reward_fn,
+            progress=run.progress,
+            log=lambda r: run.log({"stage": stage, **r}),
+        )
         final = agent.steps >= schedule.transfer_steps
         episodes = schedule.eval_episodes if final else schedule.curve_episodes
         point = {"step": agent.steps, **evaluate_members(agent, env, episodes, seed=EVAL_SEED)}
@@ -137,15 +141,34 @@ def train_and_evaluate(
             storage.atomic_write_json(checkpoint / "curve.json", curve)
 
         write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write)
-        run.say(f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
-                f"sto {np.mean(point['stochastic']):.1f}")  # fmt: skip
+        run.say(
+            f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
+            f"sto {np.mean(point['stochastic']):.1f}"
+        )
     net = rewards[0] if rewards else None
-    with TrajectoryWriter(folder / "final-episode.mcap", agent.env_id, seed=cfg.seeds[0], policy=f"{stage} (deterministic)",
-                          steps=agent.steps) as recorder:  # fmt: skip
-        evaluate(agent.policy(0), env, 1, seed=EVAL_SEED, recorder=recorder,
-                 learned_reward=recorded_reward(net) if net else None)  # fmt: skip
-    save_policies(folder / "policies", [agent.policy(m) for m in range(agent.n)], cfg.seeds,
-                  env_id=agent.env_id, steps=agent.steps, stage=stage)  # fmt: skip
+    with TrajectoryWriter(
+        folder / "final-episode.mcap",
+        agent.env_id,
+        seed=cfg.seeds[0],
+        policy=f"{stage} (deterministic)",
+        steps=agent.steps,
+    ) as recorder:
+        evaluate(
+            agent.policy(0),
+            env,
+            1,
+            seed=EVAL_SEED,
+            recorder=recorder,
+            learned_reward=recorded_reward(net) if net else None,
+        )
+    save_policies(
+        folder / "policies",
+        [agent.policy(m) for m in range(agent.n)],
+        cfg.seeds,
+        env_id=agent.env_id,
+        steps=agent.steps,
+        stage=stage,
+    )
     result = run.finish(stage, {"curve": curve, "final": curve[-1]})
     (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
@@ -159,10 +182,17 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
     again."""
     cfg, schedule = run.config, run.config.schedule
-    key = {"env": envs.resolve_env_id(env), "seeds": cfg.seeds, "sac": asdict(cfg.sac), "threads": cfg.threads,
-           "steps": schedule.transfer_steps, "eval_every": schedule.eval_every,
-           "eval_episodes": schedule.eval_episodes, "curve_episodes": schedule.curve_episodes,
-           "version": __version__}  # fmt: skip
+    key = {
+        "env": envs.resolve_env_id(env),
+        "seeds": cfg.seeds,
+        "sac": asdict(cfg.sac),
+        "threads": cfg.threads,
+        "steps": schedule.transfer_steps,
+        "eval_every": schedule.eval_every,
+        "eval_episodes": schedule.eval_episodes,
+        "curve_episodes": schedule.curve_episodes,
+        "version": __version__,
+    }
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
     cache = run.dir.parent / "baselines" / digest / "done.json"
     if run.done(stage) is None and cache.exists():
@@ -221,16 +251,33 @@ def learner_stage(
         if learner.iteration % cfg.schedule.irl_record_every == 0 or last:
             # an agent episode, with the learned reward where there is one
             net = learner.reward_net(0) if method.learns_reward else None
-            with TrajectoryWriter(folder / "samples" / f"iteration-{learner.iteration}.mcap", learner.agent.env_id,
-                                  seed=cfg.seeds[0], policy=f"{cfg.method} agent (stochastic)", iteration=learner.iteration) as recorder:  # fmt: skip
+            with TrajectoryWriter(
+                folder / "samples" / f"iteration-{learner.iteration}.mcap",
+                learner.agent.env_id,
+                seed=cfg.seeds[0],
+                policy=f"{cfg.method} agent (stochastic)",
+                iteration=learner.iteration,
+            ) as recorder:
                 policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
-                evaluate(lambda o: policy(o, deterministic=False, rng=rng), env, 1, seed=RECORD_SEED, recorder=recorder,
-                         learned_reward=recorded_reward(net) if net else None)  # fmt: skip
+                evaluate(
+                    lambda o: policy(o, deterministic=False, rng=rng),
+                    env,
+                    1,
+                    seed=RECORD_SEED,
+                    recorder=recorder,
+                    learned_reward=recorded_reward(net) if net else None,
+                )
         if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
-            point = {"iteration": learner.iteration, "step": learner.agent.steps,
-                     **evaluate_members(learner.agent, evaluate_env,
-                                        cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
-                                        seed=EVAL_SEED)}  # fmt: skip
+            point = {
+                "iteration": learner.iteration,
+                "step": learner.agent.steps,
+                **evaluate_members(
+                    learner.agent,
+                    evaluate_env,
+                    cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
+                    seed=EVAL_SEED,
+                ),
+            }
             curve.append(point)
             run.log({"stage": stage, "event": "evaluation", **point})
         if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
@@ -245,11 +292,24 @@ def learner_stage(
         cfg.learner.iterations - learner.iteration, progress=run.progress, on_iteration=after
     )
     policies = [learner.agent.policy(m) for m in range(learner.agent.n)]
-    save_policies(folder / "policies", policies, cfg.seeds, env_id=learner.agent.env_id,
-                  iteration=learner.iteration, stage=stage)  # fmt: skip
+    save_policies(
+        folder / "policies",
+        policies,
+        cfg.seeds,
+        env_id=learner.agent.env_id,
+        iteration=learner.iteration,
+        stage=stage,
+    )
     if not method.learns_reward:
-        return run.finish(stage, {"rewards": [], "oracle_rewards": [], "curve": curve,
-                                  "final": curve[-1] if curve else None})  # fmt: skip
+        return run.finish(
+            stage,
+            {
+                "rewards": [],
+                "oracle_rewards": [],
+                "curve": curve,
+                "final": curve[-1] if curve else None,
+            },
+        )
     exported = run.dir / "rewards.json"
     if exported.exists():  # exported before an interruption: do not store the rewards twice
         refs = storage.read_json(exported)["rewards"]
@@ -271,8 +331,15 @@ def learner_stage(
         )
     run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
     oracle_refs = storage.read_json(exported).get("oracle_rewards", [])
-    return run.finish(stage, {"rewards": refs, "oracle_rewards": oracle_refs, "curve": curve,
-                              "final": curve[-1] if curve else None})  # fmt: skip
+    return run.finish(
+        stage,
+        {
+            "rewards": refs,
+            "oracle_rewards": oracle_refs,
+            "curve": curve,
+            "final": curve[-1] if curve else None,
+        },
+    )
 
 
 def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learner], None]:
@@ -296,8 +363,13 @@ def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learn
         if (
             learner.iteration == run.config.learner.iterations
         ):  # the final reward, as a picture for the report
-            save_png(run.dir / "heatmaps.png", slices, learned, truth,
-                     f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} {run.config.method} iterations ({learner.agent.env_id})")  # fmt: skip
+            save_png(
+                run.dir / "heatmaps.png",
+                slices,
+                learned,
+                truth,
+                f"learned reward of seed {run.config.seeds[0]} after {learner.iteration} {run.config.method} iterations ({learner.agent.env_id})",
+            )
 
     return log
 

@@ -25,8 +25,13 @@ class AIRL(RewardLearner):
     method = "airl"
     extra_nets = ("shaping",)
 
-    def f(self, g: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor,
-          not_done: torch.Tensor | float = 1.0) -> torch.Tensor:  # fmt: skip
+    def f(
+        self,
+        g: torch.Tensor,
+        obs: torch.Tensor,
+        next_obs: torch.Tensor,
+        not_done: torch.Tensor | float = 1.0,
+    ) -> torch.Tensor:
         """f(s, s') from g(s) (N, ...) and states (N, ..., obs_dim)."""
         h = self.extra["shaping"]
         return g + self.config.shaping_gamma * not_done * h(next_obs) - h(obs)
@@ -35,8 +40,10 @@ class AIRL(RewardLearner):
         """Discriminator logits of the transitions (t, t+1) of whole episodes: g (N, E, T),
         obs (N, E, T, obs_dim), actions (N, E, T, act_dim) -> (N, E, T - 1)."""
         n, e, t = g.shape
-        log_pi = self.agent.log_prob(obs[:, :, :-1].reshape(n, -1, obs.shape[-1]),
-                                     actions[:, :, :-1].reshape(n, -1, actions.shape[-1])).view(n, e, t - 1)  # fmt: skip
+        log_pi = self.agent.log_prob(
+            obs[:, :, :-1].reshape(n, -1, obs.shape[-1]),
+            actions[:, :, :-1].reshape(n, -1, actions.shape[-1]),
+        ).view(n, e, t - 1)
         return self.f(g[:, :, :-1], obs[:, :, :-1], obs[:, :, 1:]) - log_pi
 
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
@@ -45,8 +52,10 @@ class AIRL(RewardLearner):
         with torch.no_grad():
             expert_d = torch.sigmoid(expert).flatten(1).mean(1)
             agent_d = torch.sigmoid(agent).flatten(1).mean(1)
-        return logistic_loss(expert, agent), {"discriminator_expert": expert_d.tolist(),
-                                              "discriminator_agent": agent_d.tolist()}  # fmt: skip
+        return logistic_loss(expert, agent), {
+            "discriminator_expert": expert_d.tolist(),
+            "discriminator_agent": agent_d.tolist(),
+        }
 
     def sac_reward(self, batch: Batch) -> torch.Tensor:
         g = super().sac_reward(batch)

@@ -149,10 +149,14 @@ class PopulationNet:
             nets.init_parameters(spec, torch.Generator().manual_seed(s * NET_SEED_STRIDE + offset))
             for s in seeds
         ]
-        self.weights = [torch.stack([m[0][i] for m in per_member]).requires_grad_(True)
-                        for i in range(len(per_member[0][0]))]  # fmt: skip
-        self.biases = [torch.stack([m[1][i] for m in per_member])[:, None].requires_grad_(True)
-                       for i in range(len(per_member[0][1]))]  # fmt: skip
+        self.weights = [
+            torch.stack([m[0][i] for m in per_member]).requires_grad_(True)
+            for i in range(len(per_member[0][0]))
+        ]
+        self.biases = [
+            torch.stack([m[1][i] for m in per_member])[:, None].requires_grad_(True)
+            for i in range(len(per_member[0][1]))
+        ]
 
     @property
     def parameters(self) -> list[torch.Tensor]:
@@ -184,8 +188,13 @@ class RewardLearner:
     #: Extra networks' names (AIRL's shaping, a discriminator), each a ``PopulationNet``.
     extra_nets: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, env_id: str, demos: Demonstrations, seeds: list[int],
-                 config: LearnerConfig | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        env_id: str,
+        demos: Demonstrations,
+        seeds: list[int],
+        config: LearnerConfig | None = None,
+    ) -> None:
         self.config = cfg = config or LearnerConfig()
         self.agent = SAC(env_id, seeds, cfg.sac)
         self.n = self.agent.n
@@ -209,12 +218,17 @@ class RewardLearner:
             self.net.parameters, lr=cfg.reward_lr, weight_decay=cfg.reward_weight_decay
         )
         unclamped = replace(self.spec, clamp=None, inputs="state")  # extra nets read states
-        self.extra = {name: PopulationNet(unclamped, list(seeds), offset=2 + k)
-                      for k, name in enumerate(self.extra_nets)}  # fmt: skip
+        self.extra = {
+            name: PopulationNet(unclamped, list(seeds), offset=2 + k)
+            for k, name in enumerate(self.extra_nets)
+        }
         self.extra_optimizer = (
-            torch.optim.Adam([p for net in self.extra.values() for p in net.parameters], lr=cfg.reward_lr)
-            if self.extra else None
-        )  # fmt: skip
+            torch.optim.Adam(
+                [p for net in self.extra.values() for p in net.parameters], lr=cfg.reward_lr
+            )
+            if self.extra
+            else None
+        )
         # Running sums of the parameters over the last ``export_average`` iterations.
         self.parameter_sums = [torch.zeros_like(p) for p in self.net.parameters]
         self.averaged = 0
@@ -238,8 +252,10 @@ class RewardLearner:
                 f"demonstrations have {self.horizon}-step episodes, {agent.env_id} has {limit}"
             )
         if demos.observations.shape[2] != agent.obs_dim:
-            raise ValueError(f"demonstrations have {demos.observations.shape[2]}-dim observations, "
-                             f"{agent.env_id} has {agent.obs_dim}")  # fmt: skip
+            raise ValueError(
+                f"demonstrations have {demos.observations.shape[2]}-dim observations, "
+                f"{agent.env_id} has {agent.obs_dim}"
+            )
         if cfg.reward_inputs == "state_action" and demos.actions.shape[2] != agent.act_dim:
             raise ValueError(
                 "a state-action reward needs demonstrations with this environment's actions"
@@ -319,8 +335,11 @@ class RewardLearner:
         buffer, length = self.agent.buffer, self.config.agent_episodes * self.horizon
         index = (buffer.position - length + np.arange(length)) % buffer.capacity
         shape = (self.n, self.config.agent_episodes, self.horizon)
-        return (buffer.observations[:, index].reshape(*shape, -1), buffer.actions[:, index].reshape(*shape, -1),
-                buffer.rewards[:, index].reshape(shape))  # fmt: skip
+        return (
+            buffer.observations[:, index].reshape(*shape, -1),
+            buffer.actions[:, index].reshape(*shape, -1),
+            buffer.rewards[:, index].reshape(shape),
+        )
 
     def _expert_trajectories(self) -> tuple[np.ndarray, np.ndarray]:
         """Expert observations and actions, the actions in SAC's [-1, 1] as the buffer's are."""
@@ -336,8 +355,14 @@ class RewardLearner:
         for member, rng in enumerate(self.sample_rngs):
             seed, policy = int(rng.integers(2**31)), self.agent.policy(member)
             noise = np.random.default_rng(seed)
-            episodes.append(collect(lambda o, p=policy, r=noise: p(o, deterministic=False, rng=r),
-                                    self.agent.env_id, self.config.agent_episodes, seed=seed))  # fmt: skip
+            episodes.append(
+                collect(
+                    lambda o, p=policy, r=noise: p(o, deterministic=False, rng=r),
+                    self.agent.env_id,
+                    self.config.agent_episodes,
+                    seed=seed,
+                )
+            )
         return tuple(
             np.stack([getattr(e, k) for e in episodes])
             for k in ("observations", "actions", "rewards")
@@ -423,20 +448,31 @@ class RewardLearner:
             **info,
         }
 
-    def learn(self, iterations: int, *, log=None, progress: bool = False,
-              on_iteration=None) -> RewardLearner:  # fmt: skip
+    def learn(
+        self, iterations: int, *, log=None, progress: bool = False, on_iteration=None
+    ) -> RewardLearner:
         """Run ``iterations`` more iterations (continuing from the last call)."""
         return run_iterations(
             self, iterations, log=log, progress=progress, on_iteration=on_iteration
         )
 
     # ----------------------------------------------------------------------------- export, save, load
-    def export(self, registry: Registry, name: str, member: int = 0,
-               metrics: dict[str, Any] | None = None, oracle: bool = False) -> Artifact:  # fmt: skip
+    def export(
+        self,
+        registry: Registry,
+        name: str,
+        member: int = 0,
+        metrics: dict[str, Any] | None = None,
+        oracle: bool = False,
+    ) -> Artifact:
         """Save member's reward (its oracle pick with ``oracle``) to the registry as ``name``."""
         env = self.agent.envs[0]
-        source_env = {"id": self.agent.env_id, "observation_shape": list(env.observation_space.shape),
-                      "action_shape": list(env.action_space.shape), "seed": self.agent.seeds[member]}  # fmt: skip
+        source_env = {
+            "id": self.agent.env_id,
+            "observation_shape": list(env.observation_space.shape),
+            "action_shape": list(env.action_space.shape),
+            "seed": self.agent.seeds[member],
+        }
         config = asdict(self.config)
         config["demonstrations"] = {
             "env_id": self.demos.env_id,
@@ -450,12 +486,22 @@ class RewardLearner:
             "project_commits": commits,
         }
         if oracle:
-            metrics = {**(metrics or {}), "oracle_selected_by": "best true return of the agent's episodes",
-                       "oracle_iteration": self.oracle_iteration[member],
-                       "oracle_true_return": float(self.oracle_return[member])}  # fmt: skip
-        return registry.save(name, self.exported_net(member, oracle), algorithm=self.method, config=config,
-                             source_env=source_env, iteration=self.iteration, metrics=metrics,
-                             provenance=provenance)  # fmt: skip
+            metrics = {
+                **(metrics or {}),
+                "oracle_selected_by": "best true return of the agent's episodes",
+                "oracle_iteration": self.oracle_iteration[member],
+                "oracle_true_return": float(self.oracle_return[member]),
+            }
+        return registry.save(
+            name,
+            self.exported_net(member, oracle),
+            algorithm=self.method,
+            config=config,
+            source_env=source_env,
+            iteration=self.iteration,
+            metrics=metrics,
+            provenance=provenance,
+        )
 
     def save(self, directory: Path, with_buffer: bool = True) -> None:
         tensors = {f"weight_{i}": w for i, w in enumerate(self.weights)} | {
@@ -519,8 +565,11 @@ class RewardLearner:
 
 def optimizer_tensors(prefix: str, optimizer: torch.optim.Adam) -> dict[str, torch.Tensor]:
     """An Adam's state as named tensors (for a safetensors checkpoint)."""
-    return {f"{prefix}_{key}_{k}": torch.as_tensor(v)
-            for key, state in optimizer.state_dict()["state"].items() for k, v in state.items()}  # fmt: skip
+    return {
+        f"{prefix}_{key}_{k}": torch.as_tensor(v)
+        for key, state in optimizer.state_dict()["state"].items()
+        for k, v in state.items()
+    }
 
 
 def load_optimizer(
@@ -528,19 +577,30 @@ def load_optimizer(
 ) -> None:
     state = optimizer.state_dict()
     params = [p for group in state["param_groups"] for p in group["params"]]
-    state["state"] = {p: {k: tensors[f"{prefix}_{p}_{k}"] for k in ("step", "exp_avg", "exp_avg_sq")}
-                      for p in params if f"{prefix}_{p}_step" in tensors}  # fmt: skip
+    state["state"] = {
+        p: {k: tensors[f"{prefix}_{p}_{k}"] for k in ("step", "exp_avg", "exp_avg_sq")}
+        for p in params
+        if f"{prefix}_{p}_step" in tensors
+    }
     optimizer.load_state_dict(state)
 
 
-def save_learner(learner: Learner, directory: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any],
-                 with_buffer: bool) -> None:  # fmt: skip
+def save_learner(
+    learner: Learner,
+    directory: Path,
+    tensors: dict[str, torch.Tensor],
+    meta: dict[str, Any],
+    with_buffer: bool,
+) -> None:
     """A learner's checkpoint: its SAC in ``sac/``, ``learner.safetensors`` and ``learner.json``
     (written last, with the method's name and the tensors' hash)."""
     directory = Path(directory)
     learner.agent.save(directory / "sac", with_buffer=with_buffer)
-    meta = {"method": learner.method, **meta,
-            "tensors_sha256": storage.save_tensors(directory / "learner.safetensors", tensors)}  # fmt: skip
+    meta = {
+        "method": learner.method,
+        **meta,
+        "tensors_sha256": storage.save_tensors(directory / "learner.safetensors", tensors),
+    }
     storage.atomic_write_json(directory / "learner.json", meta)
 
 
@@ -560,11 +620,17 @@ def open_learner(
     return learner, meta, tensors
 
 
-def run_iterations(learner: Learner, iterations: int, *, log=None, progress: bool = False,
-                   on_iteration=None) -> Learner:  # fmt: skip
+def run_iterations(
+    learner: Learner, iterations: int, *, log=None, progress: bool = False, on_iteration=None
+) -> Learner:
     """``iterations`` more ``learner.step()`` calls, each logged and passed to ``on_iteration``."""
-    bar = tqdm(total=iterations, disable=not progress, unit="iter", dynamic_ncols=True,
-               desc=f"{learner.method} {learner.agent.env_id}")  # fmt: skip
+    bar = tqdm(
+        total=iterations,
+        disable=not progress,
+        unit="iter",
+        dynamic_ncols=True,
+        desc=f"{learner.method} {learner.agent.env_id}",
+    )
     for _ in range(iterations):
         metrics = learner.step()
         if log:

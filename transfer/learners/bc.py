@@ -38,8 +38,13 @@ class BC:
     method: ClassVar[str] = "bc"
     learns_reward: ClassVar[bool] = False
 
-    def __init__(self, env_id: str, demos: Demonstrations, seeds: list[int],
-                 config: LearnerConfig | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        env_id: str,
+        demos: Demonstrations,
+        seeds: list[int],
+        config: LearnerConfig | None = None,
+    ) -> None:
         self.config = cfg = config or LearnerConfig()
         self.agent = SAC(env_id, seeds, cfg.sac)
         self.n = self.agent.n
@@ -74,8 +79,9 @@ class BC:
     def step(self) -> dict[str, Any]:
         cfg = self.config
         for _ in range(cfg.bc_steps):
-            picks = torch.from_numpy(np.stack([rng.integers(len(self.obs), size=cfg.bc_batch_size)
-                                               for rng in self.rngs]))  # fmt: skip
+            picks = torch.from_numpy(
+                np.stack([rng.integers(len(self.obs), size=cfg.bc_batch_size) for rng in self.rngs])
+            )
             loss = self.nll(self.obs[picks], self.actions[picks])
             self.optimizer.zero_grad(set_to_none=True)
             loss.sum().backward()
@@ -95,8 +101,11 @@ class BC:
 
     def save(self, directory: Path, with_buffer: bool = True) -> None:
         tensors = {"theta": self.theta, **optimizer_tensors("adam", self.optimizer)}
-        meta = {"iteration": self.iteration, "config": asdict(self.config),
-                "rngs": [r.bit_generator.state for r in self.rngs]}  # fmt: skip
+        meta = {
+            "iteration": self.iteration,
+            "config": asdict(self.config),
+            "rngs": [r.bit_generator.state for r in self.rngs],
+        }
         save_learner(self, directory, tensors, meta, with_buffer=False)  # BC's buffer stays empty
 
     @classmethod

@@ -133,8 +133,14 @@ class MLIRLRun:
     grad_norms_sq: np.ndarray  # ||grad L(theta_k)||^2 at every iterate (exact, with pi_theta_k)
 
 
-def ml_irl(mdp: TabularMDP, reward: LinearReward, expert_occupancy: np.ndarray, iterations: int,
-           step_size: float, track_gradient: bool = False) -> MLIRLRun:  # fmt: skip
+def ml_irl(
+    mdp: TabularMDP,
+    reward: LinearReward,
+    expert_occupancy: np.ndarray,
+    iterations: int,
+    step_size: float,
+    track_gradient: bool = False,
+) -> MLIRLRun:
     """Alg. 1 with exact expectations: one soft policy iteration step, one reward ascent step.
 
     Policy evaluation and improvement: pi_{k+1} ∝ exp Q^soft_{r_theta_k, pi_k}; gradient
@@ -156,8 +162,13 @@ def ml_irl(mdp: TabularMDP, reward: LinearReward, expert_occupancy: np.ndarray, 
 MOVES = np.array([(-1, 0), (0, 1), (1, 0), (0, -1)])  # up, right, down, left
 
 
-def gridworld(size: int, gamma: float = 0.9, slip: float = 0.1, action_order: tuple[int, ...] = (0, 1, 2, 3),
-              start: int = 0) -> TabularMDP:  # fmt: skip
+def gridworld(
+    size: int,
+    gamma: float = 0.9,
+    slip: float = 0.1,
+    action_order: tuple[int, ...] = (0, 1, 2, 3),
+    start: int = 0,
+) -> TabularMDP:
     """A size x size grid; action i moves along ``MOVES[action_order[i]]`` with prob 1 - slip and
     to a uniformly random neighbour otherwise; moves off the grid stay in place."""
     n = size * size

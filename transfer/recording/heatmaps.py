@@ -106,16 +106,33 @@ def log_heatmaps(
 ) -> None:
     """Standardized grids as colour-mapped images with a fixed range (rows flipped: y grows upward)."""
     for i, pair in enumerate(slices.pairs):
-        rec.log(f"{pair_entity(pair)}/learned", rr.DepthImage(standardize(learned[i])[::-1].astype(np.float32),
-                                                              colormap="viridis", depth_range=COLOR_RANGE))  # fmt: skip
+        rec.log(
+            f"{pair_entity(pair)}/learned",
+            rr.DepthImage(
+                standardize(learned[i])[::-1].astype(np.float32),
+                colormap="viridis",
+                depth_range=COLOR_RANGE,
+            ),
+        )
         if truth is not None:
-            rec.log(f"{pair_entity(pair)}/true", rr.DepthImage(standardize(truth[i])[::-1].astype(np.float32),
-                                                               colormap="viridis", depth_range=COLOR_RANGE))  # fmt: skip
+            rec.log(
+                f"{pair_entity(pair)}/true",
+                rr.DepthImage(
+                    standardize(truth[i])[::-1].astype(np.float32),
+                    colormap="viridis",
+                    depth_range=COLOR_RANGE,
+                ),
+            )
 
 
 def blueprint(slices: Slices) -> rrb.Blueprint:
-    views = [rrb.Spatial2DView(origin=f"{pair_entity(p)}/{kind}", name=f"{kind}: {p[1]} (up) vs {p[0]} (right)")
-             for p in slices.pairs for kind in ("learned", "true")]  # fmt: skip
+    views = [
+        rrb.Spatial2DView(
+            origin=f"{pair_entity(p)}/{kind}", name=f"{kind}: {p[1]} (up) vs {p[0]} (right)"
+        )
+        for p in slices.pairs
+        for kind in ("learned", "true")
+    ]
     return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
 
 
@@ -136,8 +153,15 @@ def save_png(
             (("learned reward", learned[i]), ("true reward (state part)", truth[i]))
         ):
             ax = axes[i, j]
-            image = ax.imshow(standardize(grid), origin="lower", extent=slices.extents[i], aspect="auto", cmap="viridis",
-                              vmin=COLOR_RANGE[0], vmax=COLOR_RANGE[1])  # fmt: skip
+            image = ax.imshow(
+                standardize(grid),
+                origin="lower",
+                extent=slices.extents[i],
+                aspect="auto",
+                cmap="viridis",
+                vmin=COLOR_RANGE[0],
+                vmax=COLOR_RANGE[1],
+            )
             ax.set_xlabel(pair[0])
             ax.set_ylabel(pair[1])
             ax.set_title(label)

@@ -50,10 +50,15 @@ def robot_geometry(model: mujoco.MjModel, name: str) -> Any:
     message = messages.RobotGeometry(model=name, bodies=bodies)
     for i in range(model.ngeom):
         w, x, y, z = model.geom_quat[i]
-        message.geoms.add(name=model.geom(i).name or f"geom_{i}", body=bodies[model.geom_bodyid[i]],
-                          type=GEOM_TYPES.get(int(model.geom_type[i]), str(int(model.geom_type[i]))),
-                          size=model.geom_size[i].tolist(), position=model.geom_pos[i].tolist(),
-                          quaternion_xyzw=[x, y, z, w], rgba=model.geom_rgba[i].tolist())  # fmt: skip
+        message.geoms.add(
+            name=model.geom(i).name or f"geom_{i}",
+            body=bodies[model.geom_bodyid[i]],
+            type=GEOM_TYPES.get(int(model.geom_type[i]), str(int(model.geom_type[i]))),
+            size=model.geom_size[i].tolist(),
+            position=model.geom_pos[i].tolist(),
+            quaternion_xyzw=[x, y, z, w],
+            rgba=model.geom_rgba[i].tolist(),
+        )
     return message
 
 
@@ -72,22 +77,45 @@ class TrajectoryWriter:
         self._time_ns = 0
         self.steps = 0
 
-    def write_step(self, env: gym.Env, episode: int, step: int, obs: np.ndarray, action: np.ndarray, reward: float,
-                   info: dict[str, Any], next_obs: np.ndarray, terminated: bool, truncated: bool,
-                   learned_reward: float | None = None) -> None:  # fmt: skip
+    def write_step(
+        self,
+        env: gym.Env,
+        episode: int,
+        step: int,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        info: dict[str, Any],
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool,
+        learned_reward: float | None = None,
+    ) -> None:
         """Log one transition; call it right after ``env.step`` so that body poses are current."""
         sim = _mujoco(env)
         if sim is not None and not self._geometry_written:
-            self._writer.write_message(GEOMETRY_TOPIC, robot_geometry(sim[0], env.spec.id if env.spec else "model"),
-                                       log_time=self._time_ns, publish_time=self._time_ns)  # fmt: skip
+            self._writer.write_message(
+                GEOMETRY_TOPIC,
+                robot_geometry(sim[0], env.spec.id if env.spec else "model"),
+                log_time=self._time_ns,
+                publish_time=self._time_ns,
+            )
             self._geometry_written = True
         dt = getattr(env.unwrapped, "dt", 0.05)
         self._time_ns += round(dt * 1e9)
-        message = messages.Step(episode=episode, step=step, observation=np.ravel(obs).tolist(),
-                                action=np.ravel(action).tolist(), true_reward=float(reward),
-                                learned_reward=float(learned_reward or 0.0), has_learned_reward=learned_reward is not None,
-                                terminated=bool(terminated), truncated=bool(truncated), sim_time=(step + 1) * dt,
-                                next_observation=np.ravel(next_obs).tolist())  # fmt: skip
+        message = messages.Step(
+            episode=episode,
+            step=step,
+            observation=np.ravel(obs).tolist(),
+            action=np.ravel(action).tolist(),
+            true_reward=float(reward),
+            learned_reward=float(learned_reward or 0.0),
+            has_learned_reward=learned_reward is not None,
+            terminated=bool(terminated),
+            truncated=bool(truncated),
+            sim_time=(step + 1) * dt,
+            next_observation=np.ravel(next_obs).tolist(),
+        )
         for key, value in info.items():
             if key.startswith("reward_"):
                 message.reward_terms.add(name=key, value=float(value))
@@ -194,5 +222,11 @@ def read_demonstrations(path: Path) -> Demonstrations:
 
     rewards = np.array([[m.true_reward for m in episode] for episode in ordered], dtype=np.float32)
     meta = {k: v for k, v in metadata.items() if k != "env_id"} | {"source": str(path)}
-    return Demonstrations(stack("observation"), stack("action"), rewards, stack("next_observation"),
-                          env_id=metadata.get("env_id", "unknown"), meta=meta)  # fmt: skip
+    return Demonstrations(
+        stack("observation"),
+        stack("action"),
+        rewards,
+        stack("next_observation"),
+        env_id=metadata.get("env_id", "unknown"),
+        meta=meta,
+    )

@@ -36,38 +36,52 @@ def _build() -> dict[str, type]:
         "RewardTerm",
         [("name", _F.TYPE_STRING, one, None), ("value", _F.TYPE_DOUBLE, one, None)],
     )
-    _message(file, "Step", [
-        ("episode", _F.TYPE_UINT32, one, None),
-        ("step", _F.TYPE_UINT32, one, None),
-        ("observation", _F.TYPE_DOUBLE, many, None),
-        ("action", _F.TYPE_DOUBLE, many, None),
-        ("true_reward", _F.TYPE_DOUBLE, one, None),
-        ("reward_terms", _F.TYPE_MESSAGE, many, ".transfer.RewardTerm"),
-        ("learned_reward", _F.TYPE_DOUBLE, one, None),
-        ("has_learned_reward", _F.TYPE_BOOL, one, None),
-        ("terminated", _F.TYPE_BOOL, one, None),
-        ("truncated", _F.TYPE_BOOL, one, None),
-        ("sim_time", _F.TYPE_DOUBLE, one, None),
-        ("next_observation", _F.TYPE_DOUBLE, many, None),
-    ])  # fmt: skip
-    _message(file, "Geom", [
-        ("name", _F.TYPE_STRING, one, None),
-        ("body", _F.TYPE_STRING, one, None),
-        ("type", _F.TYPE_STRING, one, None),  # "sphere", "capsule", "plane", ...
-        ("size", _F.TYPE_DOUBLE, many, None),  # MuJoCo's size: (radius, half-length, ...)
-        ("position", _F.TYPE_DOUBLE, many, None),  # in the body's frame
-        ("quaternion_xyzw", _F.TYPE_DOUBLE, many, None),
-        ("rgba", _F.TYPE_DOUBLE, many, None),
-    ])  # fmt: skip
-    _message(file, "RobotGeometry", [
-        ("model", _F.TYPE_STRING, one, None),
-        ("bodies", _F.TYPE_STRING, many, None),
-        ("geoms", _F.TYPE_MESSAGE, many, ".transfer.Geom"),
-    ])  # fmt: skip
+    _message(
+        file,
+        "Step",
+        [
+            ("episode", _F.TYPE_UINT32, one, None),
+            ("step", _F.TYPE_UINT32, one, None),
+            ("observation", _F.TYPE_DOUBLE, many, None),
+            ("action", _F.TYPE_DOUBLE, many, None),
+            ("true_reward", _F.TYPE_DOUBLE, one, None),
+            ("reward_terms", _F.TYPE_MESSAGE, many, ".transfer.RewardTerm"),
+            ("learned_reward", _F.TYPE_DOUBLE, one, None),
+            ("has_learned_reward", _F.TYPE_BOOL, one, None),
+            ("terminated", _F.TYPE_BOOL, one, None),
+            ("truncated", _F.TYPE_BOOL, one, None),
+            ("sim_time", _F.TYPE_DOUBLE, one, None),
+            ("next_observation", _F.TYPE_DOUBLE, many, None),
+        ],
+    )
+    _message(
+        file,
+        "Geom",
+        [
+            ("name", _F.TYPE_STRING, one, None),
+            ("body", _F.TYPE_STRING, one, None),
+            ("type", _F.TYPE_STRING, one, None),  # "sphere", "capsule", "plane", ...
+            ("size", _F.TYPE_DOUBLE, many, None),  # MuJoCo's size: (radius, half-length, ...)
+            ("position", _F.TYPE_DOUBLE, many, None),  # in the body's frame
+            ("quaternion_xyzw", _F.TYPE_DOUBLE, many, None),
+            ("rgba", _F.TYPE_DOUBLE, many, None),
+        ],
+    )
+    _message(
+        file,
+        "RobotGeometry",
+        [
+            ("model", _F.TYPE_STRING, one, None),
+            ("bodies", _F.TYPE_STRING, many, None),
+            ("geoms", _F.TYPE_MESSAGE, many, ".transfer.Geom"),
+        ],
+    )
     pool = descriptor_pool.DescriptorPool()
     pool.Add(file)
-    return {name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"transfer.{name}"))
-            for name in ("RewardTerm", "Step", "Geom", "RobotGeometry")}  # fmt: skip
+    return {
+        name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"transfer.{name}"))
+        for name in ("RewardTerm", "Step", "Geom", "RobotGeometry")
+    }
 
 
 _CLASSES = _build()

@@ -49,8 +49,14 @@ class ReplayBuffer:
         self._member_offsets = torch.arange(members)[:, None] * capacity
         self._learned_table = torch.from_numpy(self.learned).flatten()
 
-    def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-            next_obs: np.ndarray, terminated: np.ndarray) -> None:  # fmt: skip
+    def add(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+    ) -> None:
         """Add one transition per member; arrays have a leading (members,) dimension."""
         i = self.position
         self.observations[:, i] = obs
@@ -102,8 +108,12 @@ class ReplayBuffer:
             index.shape
         )
 
-    def sample(self, batch_size: int, generators: Sequence[torch.Generator],
-               device: torch.device | str = "cpu") -> Batch:  # fmt: skip
+    def sample(
+        self,
+        batch_size: int,
+        generators: Sequence[torch.Generator],
+        device: torch.device | str = "cpu",
+    ) -> Batch:
         """Uniform minibatch; member i's indices come from ``generators[i]`` alone."""
         return self.batch(self.sample_index(batch_size, generators), device)
 

@@ -49,9 +49,17 @@ def load(source: Path) -> ctypes.CDLL:
     torch_lib = Path(torch.__file__).parent / "lib"
     text = Path(source).read_bytes()
     key = hashlib.sha256(
-        b"\0".join([text, " ".join(COMPILE_FLAGS).encode(), torch.__version__.encode(),
-                    str(torch_lib).encode(), _cpu_signature().encode(), compiler.encode()])
-    ).hexdigest()[:16]  # fmt: skip
+        b"\0".join(
+            [
+                text,
+                " ".join(COMPILE_FLAGS).encode(),
+                torch.__version__.encode(),
+                str(torch_lib).encode(),
+                _cpu_signature().encode(),
+                compiler.encode(),
+            ]
+        )
+    ).hexdigest()[:16]
     target = cache_dir() / f"{Path(source).stem}-{key}.so"
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -59,9 +67,18 @@ def load(source: Path) -> ctypes.CDLL:
             obj, lib = Path(tmp) / "kernel.o", Path(tmp) / "kernel.so"
             commands = [
                 [compiler, *COMPILE_FLAGS, "-c", str(source), "-o", str(obj)],
-                [compiler, "-shared", "-fopenmp", str(obj), "-o", str(lib), f"-L{torch_lib}",
-                 "-ltorch_cpu", f"-Wl,-rpath,{torch_lib}"],
-            ]  # fmt: skip
+                [
+                    compiler,
+                    "-shared",
+                    "-fopenmp",
+                    str(obj),
+                    "-o",
+                    str(lib),
+                    f"-L{torch_lib}",
+                    "-ltorch_cpu",
+                    f"-Wl,-rpath,{torch_lib}",
+                ],
+            ]
             for command in commands:
                 done = subprocess.run(command, capture_output=True, text=True)
                 if done.returncode != 0:

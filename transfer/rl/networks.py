@@ -80,8 +80,9 @@ class FlatMLP:
             x = matmul(x, weight) + bias
         return x, inputs
 
-    def hidden_backward(self, inputs: list[torch.Tensor], grad_out: torch.Tensor,
-                        param_rows: slice = slice(None)) -> tuple[list[torch.Tensor], torch.Tensor]:  # fmt: skip
+    def hidden_backward(
+        self, inputs: list[torch.Tensor], grad_out: torch.Tensor, param_rows: slice = slice(None)
+    ) -> tuple[list[torch.Tensor], torch.Tensor]:
         """Backpropagate ``grad_out`` (dLoss/doutput) through the layers after the first.
 
         Returns the flattened (count, -1) gradients of these layers' parameters, in storage order,

@@ -15,8 +15,13 @@ import torch
 
 
 class FlatAdam:
-    def __init__(self, params: torch.Tensor, segments: Sequence[tuple[int, float]],
-                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:  # fmt: skip
+    def __init__(
+        self,
+        params: torch.Tensor,
+        segments: Sequence[tuple[int, float]],
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
         """``segments``: (size, step size) of consecutive parts of ``params``, in order."""
         if params.dim() != 1 or sum(size for size, _ in segments) != params.numel():
             raise ValueError("the segments must cover the flat parameter tensor exactly")
@@ -43,10 +48,21 @@ class FlatAdam:
         self.step_count += 1
         beta1, beta2 = self.betas
         for part, lr in self.groups:
-            torch._fused_adam_([self.params[part]], [grad[part]], [self.exp_avg[part]],
-                               [self.exp_avg_sq[part]], [], [self.step_count], lr=lr, beta1=beta1,
-                               beta2=beta2, weight_decay=0.0, eps=self.eps, amsgrad=False,
-                               maximize=False)  # fmt: skip
+            torch._fused_adam_(
+                [self.params[part]],
+                [grad[part]],
+                [self.exp_avg[part]],
+                [self.exp_avg_sq[part]],
+                [],
+                [self.step_count],
+                lr=lr,
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=0.0,
+                eps=self.eps,
+                amsgrad=False,
+                maximize=False,
+            )
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {

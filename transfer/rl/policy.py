@@ -44,8 +44,9 @@ def squash(
     return TanhGaussianSample(action, log_prob.sum(-1), std, tanh_raw)
 
 
-def log_prob(mean: torch.Tensor, raw_log_std: torch.Tensor, action: torch.Tensor,
-             edge: float = 1e-3) -> torch.Tensor:  # fmt: skip
+def log_prob(
+    mean: torch.Tensor, raw_log_std: torch.Tensor, action: torch.Tensor, edge: float = 1e-3
+) -> torch.Tensor:
     """log pi(action) of the tanh-Gaussian that ``squash`` samples, summed over the action
     dimension; actions are clipped to [-1 + edge, 1 - edge] first (atanh is infinite at +-1,
     where a clipped expert's actions often sit)."""
@@ -104,11 +105,21 @@ class Policy:
         path = Path(path)
         tensors = {f"layer_{i}": w.contiguous() for i, w in enumerate(self.weights)}
         sha = storage.save_tensors(path.with_suffix(".safetensors"), tensors)
-        storage.atomic_write_json(path.with_suffix(".json"), {
-            "format": "transfer.policy/1", "sizes": list(self.sizes), "activation": "relu",
-            "distribution": "tanh_gaussian", "log_std_bounds": [LOG_STD_MIN, LOG_STD_MAX],
-            "action_scale": self.action_scale.tolist(), "action_bias": self.action_bias.tolist(),
-            "weights": path.with_suffix(".safetensors").name, "sha256": sha, **(extra or {})})  # fmt: skip
+        storage.atomic_write_json(
+            path.with_suffix(".json"),
+            {
+                "format": "transfer.policy/1",
+                "sizes": list(self.sizes),
+                "activation": "relu",
+                "distribution": "tanh_gaussian",
+                "log_std_bounds": [LOG_STD_MIN, LOG_STD_MAX],
+                "action_scale": self.action_scale.tolist(),
+                "action_bias": self.action_bias.tolist(),
+                "weights": path.with_suffix(".safetensors").name,
+                "sha256": sha,
+                **(extra or {}),
+            },
+        )
 
     @classmethod
     def load(cls, path: Path) -> Policy:

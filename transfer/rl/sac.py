@@ -234,8 +234,13 @@ class SAC:
         self.updates += 1
         return metrics
 
-    def _torch_step(self, index: torch.Tensor, batch: Batch | None, rewards: torch.Tensor | None,
-                    noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+    def _torch_step(
+        self,
+        index: torch.Tensor,
+        batch: Batch | None,
+        rewards: torch.Tensor | None,
+        noise: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
         """One update on the minibatch at ``index`` (``batch``, if already gathered) with the
         ``noise`` of ``_noise``, by torch ops; ``rewards`` None means the stored ones."""
         batch = batch or self.buffer.batch(index, self.device)
@@ -246,8 +251,13 @@ class SAC:
         self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
         return metrics
 
-    def _native_step(self, index: torch.Tensor, batch: Batch | None, rewards: torch.Tensor | None,
-                     noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+    def _native_step(
+        self,
+        index: torch.Tensor,
+        batch: Batch | None,
+        rewards: torch.Tensor | None,
+        noise: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
         """``_torch_step`` by the C++ kernel, which gathers the minibatch itself; built on first
         use, and replaced by the eager torch version if it cannot be (e.g. no compiler)."""
         if not hasattr(self, "_native_call"):
@@ -286,8 +296,10 @@ class SAC:
                 or not tensor.is_contiguous()
                 or tensor.is_cuda
             ):
-                raise ValueError(f"SAC kernel: {name} must be a contiguous CPU {dtype} tensor of shape {shape}, "
-                                 f"got {tensor.dtype} {tuple(tensor.shape)}")  # fmt: skip
+                raise ValueError(
+                    f"SAC kernel: {name} must be a contiguous CPU {dtype} tensor of shape {shape}, "
+                    f"got {tensor.dtype} {tuple(tensor.shape)}"
+                )
         if int(index.min()) < 0 or int(index.max()) >= self.buffer.size:
             raise ValueError(
                 f"SAC kernel: minibatch slots outside the {self.buffer.size} stored transitions"
@@ -299,14 +311,37 @@ class SAC:
         kernel = native.load(Path(__file__).with_name("sac_native.cpp")).sac_update
         kernel.argtypes, kernel.restype = [ctypes.c_void_p] * 3, None
         cfg, buf, opt = self.config, self.buffer, self.optimizer
-        dims = np.array([self.n, cfg.batch_size, self.obs_dim, self.act_dim, buf.capacity, 0,
-                         len(cfg.hidden), *cfg.hidden], np.int64)  # fmt: skip
+        dims = np.array(
+            [
+                self.n,
+                cfg.batch_size,
+                self.obs_dim,
+                self.act_dim,
+                buf.capacity,
+                0,
+                len(cfg.hidden),
+                *cfg.hidden,
+            ],
+            np.int64,
+        )
         # The optimizer's segments are [actors | critics | log_alpha], as the kernel's.
-        reals = np.array([cfg.gamma, self.target_entropy, LOG_STD_MIN, LOG_STD_MAX,
-                          *(lr for _, lr in opt.segments), *opt.betas, opt.eps, cfg.tau])  # fmt: skip
+        reals = np.array(
+            [
+                cfg.gamma,
+                self.target_entropy,
+                LOG_STD_MIN,
+                LOG_STD_MAX,
+                *(lr for _, lr in opt.segments),
+                *opt.betas,
+                opt.eps,
+                cfg.tau,
+            ]
+        )
         arrays = (ctypes.c_void_p * 15)()
-        for i, table in enumerate((buf.observations, buf.actions, buf.rewards,
-                                   buf.next_observations, buf.terminated), start=1):  # fmt: skip
+        for i, table in enumerate(
+            (buf.observations, buf.actions, buf.rewards, buf.next_observations, buf.terminated),
+            start=1,
+        ):
             arrays[i] = table.ctypes.data
         arrays[8], arrays[9] = self.params.data_ptr(), self.critic_target.flat.data_ptr()
         arrays[10] = self.grad.data_ptr()
@@ -330,8 +365,9 @@ class SAC:
             return self.compute_gradients(*args)
 
     @torch.no_grad()
-    def compute_gradients(self, batch: Batch, rewards: torch.Tensor, next_noise: torch.Tensor,
-                          noise: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+    def compute_gradients(
+        self, batch: Batch, rewards: torch.Tensor, next_noise: torch.Tensor, noise: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
         """Write d(L_Q + L_pi + L_alpha)/d params into ``self.grad``; return the losses (N,).
 
         ``next_noise`` draws a' ~ pi(.|s'), ``noise`` draws a~ ~ pi(.|s); both (N, B, act).
@@ -404,15 +440,28 @@ class SAC:
         entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)  # L_alpha = -log_alpha gap
         torch.cat(
             (
-                torch.cat((grad_s_rows[..., :h].flatten(1), grad_actor_pre.sum(1), *actor_grads), 1).flatten(),
-                torch.cat((one_per_row(grad_critic_w).flatten(1), one_per_row(grad_pre_data.sum(1, keepdim=True)).flatten(1),
-                           *critic_grads), 1).flatten(),
+                torch.cat(
+                    (grad_s_rows[..., :h].flatten(1), grad_actor_pre.sum(1), *actor_grads), 1
+                ).flatten(),
+                torch.cat(
+                    (
+                        one_per_row(grad_critic_w).flatten(1),
+                        one_per_row(grad_pre_data.sum(1, keepdim=True)).flatten(1),
+                        *critic_grads,
+                    ),
+                    1,
+                ).flatten(),
                 -entropy_gap,
             ),
             out=self.grad,
-        )  # fmt: skip
-        return {"critic_loss": critic_loss, "actor_loss": actor_loss, "alpha_loss": -self.log_alpha * entropy_gap,
-                "alpha": alpha.view(-1).clone(), "entropy": -pi.log_prob.mean(-1)}  # fmt: skip
+        )
+        return {
+            "critic_loss": critic_loss,
+            "actor_loss": actor_loss,
+            "alpha_loss": -self.log_alpha * entropy_gap,
+            "alpha": alpha.view(-1).clone(),
+            "entropy": -pi.log_prob.mean(-1),
+        }
 
     def step_envs(self, random: bool) -> list[tuple[int, float, int]]:
         """One env step of every learner; returns (member, return, length) of finished episodes."""
@@ -490,10 +539,18 @@ class SAC:
                     last = self.update(learned=reward_fn is not None)
             if log and self.steps % log_every == 0 and last:
                 elapsed = time.perf_counter() - start
-                log({"event": "train", "step": self.steps, "updates": self.updates,
-                     "updates_per_s": (self.updates - start_updates) / elapsed,
-                     "recent_return": [float(np.mean(r)) if r else None for r in self.stats.recent],
-                     **{k: v.cpu().tolist() for k, v in last.items()}})  # fmt: skip
+                log(
+                    {
+                        "event": "train",
+                        "step": self.steps,
+                        "updates": self.updates,
+                        "updates_per_s": (self.updates - start_updates) / elapsed,
+                        "recent_return": [
+                            float(np.mean(r)) if r else None for r in self.stats.recent
+                        ],
+                        **{k: v.cpu().tolist() for k, v in last.items()},
+                    }
+                )
             if on_step:
                 on_step(self)
             bar.update(1)
