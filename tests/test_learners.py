@@ -215,3 +215,10 @@ def test_every_reward_round_trips_through_the_registry(name, demos, tmp_path) ->
     assert loaded.metadata["algorithm"] == name
     obs = torch.from_numpy(demos.observations[0]).float()
     torch.testing.assert_close(loaded.net(obs), learner.exported_net(1)(obs))
+
+
+def test_every_method_is_named_once_for_the_command_line_and_the_reports() -> None:
+    from transfer.methods import METHOD_LABELS, POLICY_ONLY
+
+    assert set(METHODS) == set(METHOD_LABELS)
+    assert {name for name, cls in METHODS.items() if not cls.learns_reward} == POLICY_ONLY

@@ -157,31 +157,59 @@ def test_writer_closes_the_file_when_the_rollout_fails(tmp_path) -> None:
     assert sum(summary.statistics.channel_message_counts.values()) == 30 + 30 + 1
 
 
-def test_view_writes_an_rrd_with_the_robot_and_the_rewards(recording, tmp_path) -> None:
+def blueprint_views(path: Path) -> dict[str, dict]:
+    """The saved blueprint's views: display name -> class, origin, tracked entity."""
+    reader = rr.chunk.RrdReader(path)
+    entities: dict[str, dict] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        batch = chunk.to_record_batch()
+        view = chunk.entity_path.split("/")[2] if chunk.entity_path.startswith("/view/") else None
+        if view:
+            for name in batch.schema.names:
+                if ":" in name:
+                    entities.setdefault(view, {})[name.split(":")[1]] = np.ravel(
+                        batch.column(name).to_pylist()
+                    )[0]
+    return {v["display_name"]: v for v in entities.values() if "display_name" in v}
+
+
+def test_view_opens_on_a_tracked_robot_and_plots_each_reward_on_its_own_axis(
+    recording, tmp_path
+) -> None:
     path, demos = recording
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     copy = tmp_path / "episode.mcap"
     copy.write_bytes(path.read_bytes())
-    result = subprocess.run(
-        [sys.executable, "-m", "transfer.view", str(copy)],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    result = subprocess.run([sys.executable, "-m", "transfer.view", str(copy), "--compare", str(copy)],
+                            capture_output=True, text=True, env=env, cwd=ROOT)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "no display found" in result.stdout and (tmp_path / "episode.rrd").exists()
     entities = chunks(tmp_path / "episode.rrd")
-    np.testing.assert_allclose(
-        np.ravel(column(entities["/rewards/true"], "Scalars:scalars")),
-        demos.rewards.ravel(),
-        rtol=1e-6,
-    )
-    torso = column(entities["/world/torso"], "Transform3D:translation")
-    assert len(torso) == EPISODES * STEPS
+    for prefix in ("", "compare/"):
+        np.testing.assert_allclose(np.ravel(column(entities[f"/rewards/{prefix}true"], "Scalars:scalars")),
+                                   demos.rewards.ravel(), rtol=1e-6)  # fmt: skip
+        torso = np.array(
+            column(entities[f"/{prefix}world/torso"], "Transform3D:translation")
+        ).reshape(-1, 3)
+        assert len(torso) == EPISODES * STEPS
+        # the floor covers the walk, and not the model's 40 x 40 m plane
+        half = np.ravel(column(entities[f"/{prefix}world/floor"], "Boxes3D:half_sizes"))
+        centre = np.ravel(column(entities[f"/{prefix}world/floor"], "Boxes3D:centers"))
+        assert (np.abs(torso[:, :2] - centre[:2]) <= np.array(half[:2])).all() and max(
+            half[:2]
+        ) < 20
     assert "Capsules3D:lengths" in entities["/world/shin_1/shin_1_geom"][0].schema.names
     assert "Ellipsoids3D:half_sizes" in entities["/world/torso/torso_geom"][0].schema.names
-    assert {f"/actions/{k}" for k in range(8)} <= set(entities)
+    # actions grouped per leg by the motors' names (hip_K, ankle_K)
+    assert {f"/actions/leg_{k}/{j}" for k in range(1, 5) for j in ("hip", "ankle")} <= set(entities)
+    views = blueprint_views(tmp_path / "episode.rrd")
+    assert views["robot"]["tracking_entity"] == "world/torso"
+    assert views["robot (compare)"]["tracking_entity"] == "compare/world/torso"
+    assert views["true reward"]["class_identifier"] == "TimeSeries"
+    assert (
+        views["true reward's terms"]["space_origin"] == "rewards/terms"
+    )  # not on the reward's axis
+    assert {f"actions, leg {k}" for k in range(1, 5)} <= set(views)
 
 
 def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
