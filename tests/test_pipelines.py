@@ -566,3 +566,14 @@ def test_a_population_trains_each_member_on_its_own_standardized_reward() -> Non
         torch.testing.assert_close(rewards[member], net(obs[member]).detach())
     with pytest.raises(ExperimentError, match="share inputs, layers"):
         batched_reward_fn([nets[0], RewardNet(replace(spec, hidden=(8,)))])
+
+
+def test_a_run_recorded_in_another_checkout_finds_the_shipped_demonstrations_here(tmp_path) -> None:
+    import assets
+    from transfer.experiments.folders import load_demos
+
+    elsewhere = f"/no/such/worktree/assets/{DEFAULT_DEMOS.relative_to(assets.ASSETS_DIR)}"
+    assert assets.locate(elsewhere) == DEFAULT_DEMOS
+    assert load_demos(elsewhere, 1).episodes == 1
+    missing = tmp_path / "demos.safetensors"  # not a shipped file: reported as it was recorded
+    assert assets.locate(missing) == missing

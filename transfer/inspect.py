@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+import assets
 import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
@@ -24,7 +25,6 @@ from transfer.analysis.agreement import run_rewards, stage_policies
 from transfer.analysis.attribution import GROUPS, attribute, markdown
 from transfer.cli import ArgumentParser, UsageError, run
 from transfer.common.rollouts import Demonstrations, rollout
-from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.methods import stage_label
 
 
@@ -58,8 +58,7 @@ def run_states(
 def expert_mean_state(config: dict) -> np.ndarray:
     """The reference state: the mean of the run's expert states (the shipped expert's when the
     run's file is not on this machine)."""
-    path = Path(config["demos"])
-    demos = Demonstrations.load(path if path.exists() else DEFAULT_DEMOS)
+    demos = Demonstrations.load(assets.locate(config["demos"]))
     episodes = config.get("demo_episodes") or demos.episodes
     return demos.observations[:episodes].reshape(-1, demos.observations.shape[-1]).mean(0)
 

@@ -245,12 +245,7 @@ def expert_policy(demos: Path, env: gym.Env) -> tuple[tuple[str, None, Policy] |
     expert) and fits ``env``'s spaces, labelled with the environment it was trained in; else
     None and, when there is something to say, why. A shipped file named by a run made in
     another checkout is found in this one."""
-    parts = demos.parts
-    if not demos.exists() and "assets" in parts:
-        inside = parts[
-            len(parts) - parts[::-1].index("assets") :
-        ]  # the path below the last "assets"
-        demos = assets.path(str(Path(*inside)))
+    demos = assets.locate(demos)
     policy_file = demos.parent / "policy"
     if not demos.exists() or not policy_file.with_suffix(".json").exists():
         return None, f"expert: no policy beside {demos}, not scored"

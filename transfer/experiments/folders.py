@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import assets
 from rewards import storage
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import Demonstrations
@@ -26,12 +27,13 @@ from transfer.recording.mcap_files import McapFormatError, read_demonstrations
 
 def load_demos(path: str, episodes: int | None = None) -> Demonstrations:
     """Demonstrations from a safetensors file (``transfer.expert``) or an MCAP recording; only
-    the first ``episodes`` of them when given."""
+    the first ``episodes`` of them when given. A shipped file recorded by a run made in another
+    checkout or worktree is found in this one (``assets.locate``), so a moved run resumes."""
     try:
         if Path(path).suffix == ".mcap":
-            demos = read_demonstrations(Path(path))
+            demos = read_demonstrations(assets.locate(path))
         else:
-            demos = Demonstrations.load(Path(path))
+            demos = Demonstrations.load(assets.locate(path))
         return demos if episodes is None else demos.first(episodes)
     except (storage.CorruptFileError, McapFormatError, ValueError) as error:
         raise ExperimentError(f"--demos {path}: {error}") from None
