@@ -20,28 +20,46 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def ray_address(tmp_path_factory):
-    """One Ray head for every test here; the sweeps join it with --address."""
+    """One Ray head for every test here; the sweeps join it with --address. It runs in a session
+    of its own and only that session is stopped afterwards: ``ray stop`` would stop every Ray
+    instance on the machine, a user's running sweep included."""
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     temp = tmp_path_factory.mktemp("ray")
-    ray = [sys.executable, "-m", "ray.scripts.scripts"]
-    subprocess.run(
+    head = subprocess.Popen(
         [
-            *ray,
+            sys.executable,
+            "-m",
+            "ray.scripts.scripts",
             "start",
             "--head",
+            "--block",
             f"--port={port}",
             "--num-cpus=2",
             "--include-dashboard=false",
             "--disable-usage-stats",
             f"--temp-dir={temp}",
         ],
-        check=True,
-        capture_output=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
+    deadline = time.monotonic() + 120
+    while True:  # the head is up once its GCS port accepts connections
+        with socket.socket() as client:
+            if client.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        if head.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError("the test Ray head did not start")
+        time.sleep(0.5)
     yield f"127.0.0.1:{port}"
-    subprocess.run([*ray, "stop", "--force"], capture_output=True)
+    os.killpg(head.pid, signal.SIGTERM)
+    try:
+        head.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait()
 
 
 def sweep(*args: str, env: dict, **kwargs) -> subprocess.CompletedProcess:
