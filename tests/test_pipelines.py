@@ -144,10 +144,45 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     rescored = command("transfer.agreement", str(copy), "--episodes", "2", env=empty)
     assert rescored.returncode == 0, rescored.stderr
     assert json.loads((copy / "agreement.json").read_text()) == agreement
-    inspected = command("transfer.inspect", str(copy), "--episodes", "1", env=empty)
+    inspected = command(
+        "transfer.inspect",
+        str(copy),
+        "--episodes",
+        "1",
+        "--rrd",
+        str(copy / "inspect.rrd"),
+        "--member",
+        "1",
+        env=empty,
+    )
     assert inspected.returncode == 0, inspected.stderr
     shares = json.loads((copy / "inspect.json").read_text())["groups"]
     assert len(shares) == 2 and sum(shares[0].values()) == pytest.approx(1.0)
+    # The view of where seed 1's reward goes wrong: both destination policies along an episode,
+    # and heatmaps on the two entries that carry most of its disagreement.
+    entities = {}
+    for chunk in rr.chunk.RrdReader(copy / "inspect.rrd").stream():
+        entities.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    for stage in ("sac_learned_reward", "sac_true_reward"):
+        for series in (
+            "rewards/learned",
+            "rewards/true",
+            "disagreement/total",
+            "disagreement/parts/00",
+        ):
+            values = [
+                v
+                for b in entities[f"/policies/{stage}/{series}"]
+                if "Scalars:scalars" in b.schema.names
+                for v in b.column("Scalars:scalars").to_pylist()
+            ]
+            assert len(values) == 500, (stage, series)
+    member_shares = json.loads((copy / "inspect.json").read_text())["shares"][1]
+    first, second = sorted(member_shares, key=lambda name: -abs(member_shares[name]))[:2]
+    assert {e for e in entities if e.startswith("/heatmaps/")} == {
+        f"/heatmaps/{first}__{second}/learned",
+        f"/heatmaps/{first}__{second}/true",
+    }
     # Runs from before the policy files: the policies come from the last checkpoints, and are kept.
     for folder in (tmp_path / "run" / "stages").glob("*/policies"):
         shutil.rmtree(folder)

@@ -6,6 +6,12 @@ states they visit, and for each seed's learned reward splits its disagreement wi
 reward over the 111 named observation entries, grouped by body part and leg
 (``transfer.analysis.attribution``; legs 3 and 4 are the ones Disabled-Ant cripples). Writes
 ``RUN_DIR/inspect.json`` and ``inspect.md``; works on the folders in ``results/`` too.
+
+``--rrd OUT.rrd`` also writes a Rerun view of where the reward goes wrong, for one seed
+(``--member``): per destination policy, its episodes on a ``step`` timeline with the learned and
+the true reward (both standardized over all the states played), their disagreement and each body
+part's contribution to the learned reward, and heatmaps of both rewards on the two observation
+entries that carry most of the disagreement (not the torso velocities, where the two agree).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
 from transfer.analysis.agreement import run_rewards, stage_policies
-from transfer.analysis.attribution import GROUPS, attribute, markdown
+from transfer.analysis.attribution import GROUPS, Attribution, attribute, markdown, per_state
 from transfer.cli import ArgumentParser, UsageError, run
 from transfer.common.rollouts import Demonstrations, rollout
 from transfer.methods import stage_label
@@ -55,6 +61,94 @@ def run_states(
     return states
 
 
+def log_view(
+    path: Path,
+    run_dir: Path,
+    config: dict,
+    net,
+    attribution: Attribution,
+    member: int,
+    episodes: int,
+    seed: int,
+    reference: np.ndarray,
+    everything: np.ndarray,
+) -> list[str]:
+    """Write the ``--rrd`` view (see the module docstring); returns the policies it shows."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from envs.ant import state_reward
+    from transfer.recording.heatmaps import APP_ID, Slices, log_heatmaps, net_reward, pair_entity
+
+    rec = rr.RecordingStream(
+        APP_ID, recording_id=f"{run_dir.name}-inspect-seed{config['seeds'][member]}"
+    )
+    rec.set_log_time_enabled(False)
+    tabs, shown = [], []
+    for stage in sorted((run_dir / "stages").glob("*")):
+        label = stage_label(stage.name.split("_", 1)[-1])
+        policies = (
+            stage_policies(stage, config["seeds"], run_dir.parent / "baselines") if label else None
+        )
+        if not policies or not (stage / "done.json").exists():
+            continue
+        states = np.array(
+            [obs for _, obs, *_ in rollout(policies[member], config["dst"], episodes, seed)]
+        )
+        values = per_state(net, states, reference, scale_states=everything)
+        root = f"policies/{stage.name.split('_', 1)[-1]}"
+        index = [rr.TimeColumn("step", sequence=np.arange(len(states)))]
+
+        def series(entity: str, data: np.ndarray, name: str, color, root=root, index=index) -> None:
+            rec.log(f"{root}/{entity}", rr.SeriesLines(names=[name], colors=[color]), static=True)
+            rec.send_columns(
+                f"{root}/{entity}", indexes=index, columns=rr.Scalars.columns(scalars=data)
+            )
+
+        series("rewards/learned", values.z_learned, "learned (standardized)", (230, 159, 0))
+        series("rewards/true", values.z_true, "true state reward (standardized)", (0, 114, 178))
+        series("disagreement/total", values.disagreement, "learned - true", (0, 0, 0))
+        for k, (group, contribution) in enumerate(values.grouped().items()):
+            color = tuple(int(c * 255) for c in _color(k))
+            series(f"disagreement/parts/{k:02d}", contribution, group, color)
+        tabs.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(
+                    origin=f"{root}/rewards", name=f"{label}: learned vs true reward"
+                ),
+                rrb.TimeSeriesView(
+                    origin=f"{root}/disagreement",
+                    name=f"{label}: disagreement and each body part's contribution",
+                ),
+                name=label,
+            )
+        )
+        shown.append(label)
+    order = [i for i in np.argsort(-np.abs(attribution.shares)) if everything[:, i].std() > 0][:2]
+    pair = tuple(OBSERVATION_NAMES[i] for i in order)
+    slices = Slices.around(everything, [pair])
+    log_heatmaps(rec, slices, slices.evaluate(net_reward(net)), slices.evaluate(state_reward))
+    heatmaps = rrb.Horizontal(
+        *[
+            rrb.Spatial2DView(
+                origin=f"{pair_entity(pair)}/{kind}",
+                name=f"{kind} reward: {pair[1]} (up) vs {pair[0]} (right)",
+            )
+            for kind in ("learned", "true")
+        ],
+        name="heatmaps where they disagree",
+    )
+    rec.save(path, default_blueprint=rrb.Blueprint(rrb.Tabs(*tabs, heatmaps), collapse_panels=True))
+    rec.flush()
+    return shown
+
+
+def _color(k: int) -> tuple[float, float, float]:
+    import matplotlib
+
+    return matplotlib.colormaps["tab20"](k % 20)[:3]
+
+
 def expert_mean_state(config: dict) -> np.ndarray:
     """The reference state: the mean of the run's expert states (the shipped expert's when the
     run's file is not on this machine)."""
@@ -76,6 +170,13 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--seed", type=int, default=4_000_000, help="episode k is reset with SEED + k"
     )
+    parser.add_argument(
+        "--rrd",
+        type=Path,
+        default=None,
+        help="also write a Rerun view of where one seed's reward goes wrong",
+    )
+    parser.add_argument("--member", type=int, default=0, help="the seed (by position) --rrd shows")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -86,8 +187,12 @@ def main(args) -> int:
         raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
     if args.episodes < 1:
         raise UsageError("--episodes must be at least 1")
+    if args.rrd is not None and not args.rrd.parent.is_dir():
+        raise UsageError(f"--rrd {args.rrd}: no folder {args.rrd.parent}")
     torch.set_num_threads(1)
     config = storage.read_json(run_dir / "config.json")
+    if not 0 <= args.member < len(config["seeds"]):
+        raise UsageError(f"--member {args.member}: the run has {len(config['seeds'])} seeds")
     if envs.make(config["dst"]).observation_space.shape != (len(OBSERVATION_NAMES),):
         raise UsageError(f"{args.run_dir}: inspect reads the ants' 111 observation entries")
     refs, nets = run_rewards(run_dir)
@@ -124,6 +229,22 @@ def main(args) -> int:
         },
     )
     print("\n".join(lines))
+    if args.rrd is not None:
+        shown = log_view(
+            args.rrd,
+            run_dir,
+            config,
+            nets[args.member],
+            attributions[args.member],
+            args.member,
+            args.episodes,
+            args.seed,
+            reference,
+            everything,
+        )
+        print(
+            f"wrote {args.rrd}: {', '.join(shown)}, seed {config['seeds'][args.member]}; open it with `rerun {args.rrd}`"
+        )
     return 0
 
 

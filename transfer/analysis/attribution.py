@@ -82,9 +82,28 @@ class Attribution:
         return [(OBSERVATION_NAMES[i], float(self.shares[i])) for i in order]
 
 
-def attribute(net: RewardNet, states: np.ndarray, reference: np.ndarray) -> Attribution:
-    """``states`` (S, 111) visited in the destination; ``reference`` (111,) e.g. the expert's
-    mean state."""
+@dataclass(frozen=True)
+class PerState:
+    """The quantities of the module docstring on each state, (S,) or (S, 111)."""
+
+    z_learned: np.ndarray
+    z_true: np.ndarray
+    disagreement: np.ndarray
+    contributions: np.ndarray  # a_j(s) on z_learned's scale
+
+    def grouped(self) -> dict[str, np.ndarray]:
+        """Each group's contribution sum_{j in group} a_j(s), (S,) per group."""
+        return {name: self.contributions[:, idx].sum(1) for name, idx in GROUPS.items()}
+
+
+def per_state(
+    net: RewardNet,
+    states: np.ndarray,
+    reference: np.ndarray,
+    scale_states: np.ndarray | None = None,
+) -> PerState:
+    """z-scores, disagreement and contributions on ``states`` (S, 111), standardized with the
+    learned and true rewards' mean and std over ``scale_states`` (default: ``states``)."""
     if net.spec.inputs != "state":
         raise ValueError("attribution needs a state-only reward r(s)")
     x = torch.as_tensor(states, dtype=torch.float32).requires_grad_(True)
@@ -92,9 +111,25 @@ def attribute(net: RewardNet, states: np.ndarray, reference: np.ndarray) -> Attr
     (grad,) = torch.autograd.grad(r.sum(), x)
     a = (grad * (x - torch.as_tensor(reference, dtype=torch.float32))).detach().double().numpy()
     learned, true = r.detach().double().numpy(), state_reward(states).astype(np.float64)
-    z = [(v - v.mean()) / v.std() if v.std() > 0 else np.zeros_like(v) for v in (learned, true)]
-    d = z[0] - z[1]
-    a = a / (learned.std() or 1.0)  # on z_r's scale
+    if scale_states is not None:
+        with torch.no_grad():
+            learned_ref = net(torch.as_tensor(scale_states, dtype=torch.float32)).double().numpy()
+        true_ref = state_reward(scale_states).astype(np.float64)
+    else:
+        learned_ref, true_ref = learned, true
+    z = [
+        (v - ref.mean()) / ref.std() if ref.std() > 0 else np.zeros_like(v)
+        for v, ref in ((learned, learned_ref), (true, true_ref))
+    ]
+    return PerState(z[0], z[1], z[0] - z[1], a / (learned_ref.std() or 1.0))
+
+
+def attribute(net: RewardNet, states: np.ndarray, reference: np.ndarray) -> Attribution:
+    """``states`` (S, 111) visited in the destination; ``reference`` (111,) e.g. the expert's
+    mean state."""
+    values = per_state(net, states, reference)
+    a, d = values.contributions, values.disagreement
+    learned, true = values.z_learned, values.z_true
     cov = ((a - a.mean(0)) * (d - d.mean())[:, None]).mean(0)
     total = cov.sum()
     correlation = (
