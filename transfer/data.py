@@ -1,11 +1,12 @@
-"""Data transfer: run ML-IRL directly in the destination on the source's demonstrations.
+"""Data transfer: run the learner directly in the destination on the source's demonstrations.
 
-``python -m transfer.data --src custom_ant --dst disabled_ant`` runs state-only ML-IRL in
-Disabled-Ant with the Custom-Ant expert's demonstrations (the learner never sees a Custom-Ant
+``python -m transfer.data --src custom_ant --dst disabled_ant`` runs the learner (``--method``;
+state-only ML-IRL by default; BC, which learns a policy only, is a data-transfer method) in
+Disabled-Ant with the Custom-Ant expert's demonstrations (it never sees a Custom-Ant
 transition), evaluates its policy in the destination with the true reward at regular points,
 trains the ground-truth baseline (SAC on the true reward, same seeds) and writes a report. With
 ``--set retrain=true`` a fresh SAC is also trained in the destination on the final learned
-rewards: a second read-out, labelled as such (the paper's number is the ML-IRL agent's).
+rewards: a second read-out, labelled as such (the paper's number is the learner's agent's).
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
 

@@ -36,7 +36,7 @@ from transfer.learners.base import LearnerConfig
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="python -m transfer.irl", description=__doc__.split("\n")[0])
     parser.add_argument(
-        "--env", type=env_name, default="custom_ant", help="environment ML-IRL runs in"
+        "--env", type=env_name, default="custom_ant", help="environment the learner runs in"
     )
     parser.add_argument(
         "--demos",
@@ -58,9 +58,7 @@ def build_parser() -> ArgumentParser:
         default=[0],
         help="seeds, trained together as one population",
     )
-    parser.add_argument(
-        "--iterations", type=int, default=40, help="ML-IRL iterations (reward updates)"
-    )
+    parser.add_argument("--iterations", type=int, default=40, help="iterations (reward updates)")
     parser.add_argument("--sac-steps", type=int, default=2_500, help="SAC env steps per iteration")
     parser.add_argument(
         "--inputs", choices=["state", "state_action"], default="state", help="r(s) or r(s, a)"

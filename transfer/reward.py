@@ -3,15 +3,16 @@
 ``python -m transfer.reward --src custom_ant --dst disabled_ant`` runs, for every seed:
 
 1. expert demonstrations in the source (the shipped Custom-Ant expert, or ``--demos``);
-2. state-only ML-IRL in the source, exported to the reward registry (or ``--reward NAME``);
+2. a state-only reward learned in the source (``--method``, ML-IRL by default), exported to the
+   reward registry (or ``--reward NAME``: an existing one);
 3. a fresh SAC in the destination trained on that learned reward only;
 4. evaluation in the destination with the true reward (deterministic and stochastic policy,
    ``schedule.eval_episodes`` episodes of 500 steps, every ``schedule.eval_every`` steps);
 5. the ground-truth baseline: SAC in the destination on the true reward, same budget and seeds;
 6. a report (results.json, report.md, curves.png) in the run folder.
 
-With ``--set oracle=true`` a further SAC is trained on each seed's reward of the ML-IRL iteration
-with the best true return (the reference code's pick): reported as its own, labelled read-out.
+With ``--set oracle=true`` a further SAC is trained on each seed's reward of the iteration with
+the best true return (the ML-IRL reference code's pick): reported as its own, labelled read-out.
 
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
