@@ -181,11 +181,17 @@ def test_bc_fits_the_expert_actions(demos) -> None:
     assert np.isfinite(policy_action).all() and learner.agent.steps == 0
 
 
+def cheap(name: str) -> LearnerConfig:
+    """One episode per iteration (f-IRL: two fresh ones, its gradient is a covariance); the
+    first iteration fills the buffer, the second updates."""
+    overrides = {"agent_samples": "fresh", "agent_episodes": 2} if name == "f_irl" else {}
+    return config(**{"sac_steps": 200, "agent_episodes": 1, **overrides})
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_every_method_resumes_bit_for_bit(name, demos, tmp_path) -> None:
     method = METHODS[name]
-    overrides = {"agent_samples": "fresh"} if name == "f_irl" else {}
-    learner = method(ENV, demos, [0, 1], config(**overrides)).learn(1)
+    learner = method(ENV, demos, [0, 1], cheap(name)).learn(1)
     learner.save(tmp_path / "ckpt")
     straight = learner.learn(1)
     resumed = method.load(tmp_path / "ckpt", demos).learn(1)
@@ -207,8 +213,7 @@ def test_every_method_resumes_bit_for_bit(name, demos, tmp_path) -> None:
 @pytest.mark.parametrize("name", [n for n in sorted(METHODS) if METHODS[n].learns_reward])
 def test_every_reward_round_trips_through_the_registry(name, demos, tmp_path) -> None:
     method = METHODS[name]
-    overrides = {"agent_samples": "fresh"} if name == "f_irl" else {}
-    learner = method(ENV, demos, [0, 1], config(**overrides)).learn(1)
+    learner = method(ENV, demos, [0, 1], cheap(name)).learn(1)
     registry = Registry(tmp_path / "registry")
     ref = learner.export(registry, f"{name}-reward", member=1).ref
     loaded = registry.load(ref)

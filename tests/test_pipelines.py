@@ -41,7 +41,7 @@ def command(module: str, *args: str, env: dict, timeout: int = 300) -> subproces
     )
 
 
-def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
+def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = "ml_irl") -> dict:
     for name in (
         "config.json",
         "metrics.jsonl",
@@ -68,10 +68,10 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str]) -> dict:
     refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
     for ref in refs:  # the learned rewards are in the registry, intact
         metadata = Registry().load(ref).metadata
-        assert metadata["algorithm"] == "ml_irl"
+        assert metadata["algorithm"] == method
         assert metadata["config"]["demonstrations"]["episodes"] == 1  # --demo-episodes' default
     lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    assert any(line.get("event") == "learner" and line["method"] == "ml_irl" for line in lines)
+    assert any(line.get("event") == "learner" and line["method"] == method for line in lines)
     assert any(line.get("event") == "evaluation" for line in lines)
     return results
 
@@ -258,9 +258,11 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     assert different.returncode == 0 and "reusing" not in different.stderr
 
 
-def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
+def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
     tmp_path, registry_env, monkeypatch
 ) -> None:
+    """Data transfer with AIRL (ML-IRL's runs are the other smoke tests): its agent is the
+    headline, and a fresh SAC is trained on the reward it exports (g, not the shaped f)."""
     from transfer import data
     from transfer.cli import run
     from transfer.experiments import stages
@@ -293,23 +295,26 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
         "1",
         "--set",
         "retrain=true",
+        "--method",
+        "airl",
         "--out",
         str(tmp_path / "run"),
         "--no-progress",
     ]
     assert run(data.main, data.build_parser(), argv) == 0
-    # ML-IRL agent, ground truth, retrained SAC: a learning-curve point, then the final one
+    # AIRL's agent, ground truth, retrained SAC: a learning-curve point, then the final one
     assert episodes == [1, 2] * 3
     results = check_run_folder(
         tmp_path / "run",
         "data_transfer",
-        ["1_ml_irl_destination", "2_sac_true_reward", "3_sac_learned_reward"],
+        ["1_airl_destination", "2_sac_true_reward", "3_sac_learned_reward"],
+        method="airl",
     )
-    assert list(results["results"]) == ["ML-IRL agent", "SAC retrained on the learned reward"]
+    assert list(results["results"]) == ["AIRL agent", "SAC retrained on the learned reward"]
     # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
     refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
     nets = [Registry().load(ref).net for ref in refs]
-    assert len({id(agent) for agent in seen}) == 2  # ML-IRL's agent, then one fresh SAC
+    assert len({id(agent) for agent in seen}) == 2  # AIRL's agent, then one fresh SAC
     agent = seen[-1]
     assert agent.steps == 1_000 and agent.env_id == "transfer/DisabledAnt-v0"
     for member, net in enumerate(nets):
@@ -319,22 +324,10 @@ def test_retrain_readout_trains_a_fresh_sac_on_the_learned_reward(
     assert "SAC retrained on the learned reward" in (tmp_path / "run" / "report.md").read_text()
 
 
-def test_other_methods_run_in_both_pipelines_and_the_destination_sac_trains_on_their_reward(
-    tmp_path, registry_env, monkeypatch
-) -> None:
-    from transfer import data, reward
+def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, registry_env) -> None:
+    from transfer import data
     from transfer.cli import run
-    from transfer.rl.sac import SAC
 
-    trained_on = []  # (env, the reward_fn's rewards of the first stored transitions) per SAC phase
-    learn = SAC.learn
-
-    def spy(self, steps, reward_fn=None, **kwargs):
-        result = learn(self, steps, reward_fn, **kwargs)
-        trained_on.append((self.env_id, reward_fn))
-        return result
-
-    monkeypatch.setattr(SAC, "learn", spy)
     argv = [
         "--budget",
         "smoke",
@@ -343,34 +336,18 @@ def test_other_methods_run_in_both_pipelines_and_the_destination_sac_trains_on_t
         "--no-progress",
         "--set",
         "schedule.transfer_steps=600",
+        "--set",
+        "schedule.eval_episodes=1",
+        "--method",
+        "bc",
+        "--out",
+        str(tmp_path / "bc"),
     ]
-    assert (
-        run(
-            reward.main,
-            reward.build_parser(),
-            [*argv, "--method", "airl", "--out", str(tmp_path / "airl")],
-        )
-        == 0
-    )
-    refs = json.loads((tmp_path / "airl" / "rewards.json").read_text())["rewards"]
-    artifact = Registry().load(refs[0])
-    assert artifact.metadata["algorithm"] == "airl"
-    assert (tmp_path / "airl" / "stages" / "1_airl_source" / "done.json").is_file()
-    destination = [
-        fn for env, fn in trained_on if env == "transfer/DisabledAnt-v0" and fn is not None
-    ]
-    assert destination, "the destination SAC never trained on a learned reward"
-    assert "AIRL in custom_ant" in (tmp_path / "airl" / "report.md").read_text()
-    # BC: a policy only, so data transfer, and reward transfer refuses it in one line
-    assert (
-        run(
-            data.main, data.build_parser(), [*argv, "--method", "bc", "--out", str(tmp_path / "bc")]
-        )
-        == 0
-    )
+    assert run(data.main, data.build_parser(), argv) == 0
     results = json.loads((tmp_path / "bc" / "results.json").read_text())
-    assert list(results["results"]) == ["BC agent"]
+    assert list(results["results"]) == ["BC agent"]  # a policy only: no retrained read-out
     assert (tmp_path / "bc" / "stages" / "1_bc_destination" / "policies").is_dir()
+    assert "BC in disabled_ant" in (tmp_path / "bc" / "report.md").read_text()
     refused = command(
         "transfer.reward", "--method", "bc", "--out", str(tmp_path / "x"), env=registry_env
     )
