@@ -183,3 +183,13 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     every_entry = default_config("reward_transfer", "quick")
     every_entry.learner.obs_indices = None
     assert "no paper-budget run with these settings" in report.paper_budget_note(every_entry)
+
+
+def test_read_out_settings_are_not_changes_to_what_a_run_learns() -> None:
+    from transfer.analysis.table import changes
+
+    config = default_config("reward_transfer", "quick", seeds=[0, 1, 2])
+    config.oracle = config.retrain = True  # extra, labelled read-outs of the same learning
+    assert changes(dataclasses.asdict(config)) == "defaults"
+    config.learner.reward_lr = 3e-4
+    assert changes(dataclasses.asdict(config)) == "learner.reward_lr=0.0003"

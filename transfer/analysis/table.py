@@ -22,10 +22,12 @@ from transfer.analysis.stats import RatioSummary, ratio_summary
 from transfer.errors import TransferError
 from transfer.methods import readouts
 
-#: The stages that each kind of run is read out from, with their labels; the first is the headline.
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
-#: Settings that change how a run is observed or computed, not what it learns.
+#: Settings that change how a run is observed or computed, or add a labelled read-out (its own
+#: table row), not what it learns.
 NOT_LEARNING = {
+    "oracle",
+    "retrain",
     "schedule.irl_record_every",
     "schedule.irl_checkpoint_every",
     "schedule.curve_episodes",
