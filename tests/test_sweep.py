@@ -56,8 +56,8 @@ def ray_address(tmp_path_factory):
     yield f"127.0.0.1:{port}"
     os.killpg(head.pid, signal.SIGTERM)
     try:
-        head.wait(timeout=30)
-    except subprocess.TimeoutExpired:
+        head.wait(timeout=5)
+    except subprocess.TimeoutExpired:  # `ray start --block` can take half a minute to stop
         os.killpg(head.pid, signal.SIGKILL)
         head.wait()
 
