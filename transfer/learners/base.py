@@ -346,8 +346,7 @@ class RewardLearner:
         picks = np.stack(
             [rng.choice(self.demos.episodes, self.config.expert_episodes) for rng in self.rngs]
         )
-        actions = (self.demos.actions[picks] - self.agent.action_bias) / self.agent.action_scale
-        return self.demos.observations[picks], actions.astype(np.float32)
+        return self.demos.observations[picks], self.agent.unit_actions(self.demos.actions[picks])
 
     def _fresh_trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``agent_episodes`` new episodes of each member's stochastic policy, from its own stream."""

@@ -61,9 +61,7 @@ class BC:
         self.obs = torch.from_numpy(
             demos.observations.reshape(-1, demos.observations.shape[-1])
         ).float()
-        actions = (
-            demos.actions - self.agent.action_bias
-        ) / self.agent.action_scale  # SAC's [-1, 1]
+        actions = self.agent.unit_actions(demos.actions)  # SAC's [-1, 1]
         self.actions = torch.from_numpy(actions.reshape(-1, actions.shape[-1])).float()
         self.rngs = [np.random.default_rng([seed, EXPERT_STREAM]) for seed in seeds]
         self.theta = self.agent.actor.flat.detach().clone().requires_grad_(True)  # (N, numel)

@@ -216,6 +216,10 @@ class SAC:
         ).to(self.device)
         return torch.tanh(u).cpu().numpy()
 
+    def unit_actions(self, env_actions: np.ndarray) -> np.ndarray:
+        """Env-unit actions (e.g. demonstrations') in SAC's [-1, 1], as the buffer stores them."""
+        return ((env_actions - self.action_bias) / self.action_scale).astype(np.float32)
+
     @torch.no_grad()
     def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """log pi_i(a|s) of every member's current actor: obs (N, B, obs_dim) and actions
