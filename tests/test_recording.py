@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -14,7 +15,9 @@ import rerun as rr
 from mcap.reader import make_reader
 from mcap.writer import Writer as RawWriter
 from mcap_protobuf.decoder import DecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
+import envs
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
 from transfer.common.rollouts import collect
@@ -55,26 +58,28 @@ def column(batches: list, name: str) -> list:
     ]
 
 
+TERMS = ("contact", "ctrl", "flipped", "forward")
+
+
 def test_mcap_channels_schemas_counts_and_values(recording) -> None:
     path, demos = recording
     with path.open("rb") as file:
-        reader = make_reader(file, decoder_factories=[DecoderFactory()])
+        reader = make_reader(file, decoder_factories=[DecoderFactory(), Ros2DecoderFactory()])
         summary = reader.get_summary()
         schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         assert schemas == {
             "/step": "transfer.Step",
             "/tf": "foxglove.FrameTransforms",
-            "/robot_geometry": "transfer.RobotGeometry",
-        }
-        assert all(
-            summary.schemas[c.schema_id].encoding == "protobuf" for c in summary.channels.values()
-        )
+            "/robot_description": "std_msgs/msg/String",
+            "/joint_states": "sensor_msgs/msg/JointState",
+            "/reward/true": "std_msgs/msg/Float64MultiArray",
+        } | {f"/reward/terms/{t}": "std_msgs/msg/Float64MultiArray" for t in TERMS}
         counts = Counter(
             summary.channels[k].topic
             for k, n in summary.statistics.channel_message_counts.items()
             for _ in range(n)
         )
-        assert counts == {"/step": EPISODES * STEPS, "/tf": EPISODES * STEPS, "/robot_geometry": 1}
+        assert counts == {t: EPISODES * STEPS for t in schemas} | {"/robot_description": 1}
         assert {chunk.compression for chunk in summary.chunk_indexes} == {"zstd"}
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}["transfer"]
         assert metadata["env_id"] == "transfer/CustomAnt-v0" and metadata["seed"] == "7"
@@ -85,6 +90,23 @@ def test_mcap_channels_schemas_counts_and_values(recording) -> None:
         )
         steps = [m for _, c, _, m in reader.iter_decoded_messages(topics=["/step"])]
         tf = [m for _, c, _, m in reader.iter_decoded_messages(topics=["/tf"])]
+        # the ROS 2 channels, read by Foxglove's own CDR decoder
+        joints = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/joint_states"])]
+        true = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/reward/true"])]
+        (urdf_text,) = [
+            m for _, _, _, m in reader.iter_decoded_messages(topics=["/robot_description"])
+        ]
+    assert list(joints[0].name) == [f"{j}_{k}" for k in range(1, 5) for j in ("hip", "ankle")]
+    # each joint's effort is the action of the motor that drives it (motors come in another order)
+    model = envs.make("custom_ant").unwrapped.model
+    by_motor = dict(
+        zip([model.actuator(i).name for i in range(model.nu)], demos.actions[0, 0], strict=True)
+    )
+    np.testing.assert_allclose(joints[0].effort, [by_motor[n] for n in joints[0].name], rtol=1e-6)
+    # joint angles after each step: qpos[7:] is next_obs[5:13]
+    np.testing.assert_allclose(joints[0].position, demos.next_observations[0, 0, 5:13], rtol=1e-6)
+    np.testing.assert_allclose([m.data[0] for m in true], demos.rewards.ravel(), rtol=1e-6)
+    assert 'type="floating"' in urdf_text.data and '<capsule radius="0.08"' in urdf_text.data
     first = steps[0]
     np.testing.assert_allclose(first.observation, demos.observations[0, 0], rtol=1e-6)
     np.testing.assert_allclose(first.action, demos.actions[0, 0], rtol=1e-6)
@@ -154,7 +176,10 @@ def test_writer_closes_the_file_when_the_rollout_fails(tmp_path) -> None:
         collect(failing_policy, "custom_ant", 1, seed=0, recorder=writer)
     with path.open("rb") as file:
         summary = make_reader(file).get_summary()
-    assert sum(summary.statistics.channel_message_counts.values()) == 30 + 30 + 1
+    counts = {
+        summary.channels[k].topic: n for k, n in summary.statistics.channel_message_counts.items()
+    }
+    assert counts["/step"] == counts["/tf"] == 30 and counts["/robot_description"] == 1
 
 
 def blueprint_views(path: Path) -> dict[str, dict]:
@@ -180,14 +205,22 @@ def test_view_opens_on_a_tracked_robot_and_plots_each_reward_on_its_own_axis(
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     copy = tmp_path / "episode.mcap"
     copy.write_bytes(path.read_bytes())
-    result = subprocess.run([sys.executable, "-m", "transfer.view", str(copy), "--compare", str(copy)],
-                            capture_output=True, text=True, env=env, cwd=ROOT)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.view", str(copy), "--compare", str(copy)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     assert result.returncode == 0, result.stderr
     assert "no display found" in result.stdout and (tmp_path / "episode.rrd").exists()
     entities = chunks(tmp_path / "episode.rrd")
     for prefix in ("", "compare/"):
-        np.testing.assert_allclose(np.ravel(column(entities[f"/rewards/{prefix}true"], "Scalars:scalars")),
-                                   demos.rewards.ravel(), rtol=1e-6)  # fmt: skip
+        np.testing.assert_allclose(
+            np.ravel(column(entities[f"/rewards/{prefix}true"], "Scalars:scalars")),
+            demos.rewards.ravel(),
+            rtol=1e-6,
+        )
         torso = np.array(
             column(entities[f"/{prefix}world/torso"], "Transform3D:translation")
         ).reshape(-1, 3)
@@ -212,8 +245,10 @@ def test_view_opens_on_a_tracked_robot_and_plots_each_reward_on_its_own_axis(
     assert {f"actions, leg {k}" for k in range(1, 5)} <= set(views)
 
 
-def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
-    path, _ = recording
+def test_rerun_mcap_convert_draws_the_robot_and_plots_on_the_recordings_clock(
+    recording, tmp_path
+) -> None:
+    path, demos = recording
     rerun = Path(sys.executable).with_name("rerun")
     result = subprocess.run(
         [str(rerun), "mcap", "convert", str(path), "-o", str(tmp_path / "converted.rrd")],
@@ -227,6 +262,27 @@ def test_rerun_mcap_convert_yields_the_transforms(recording, tmp_path) -> None:
     assert len(children) == EPISODES * STEPS * 13 and "torso" in {
         c if isinstance(c, str) else c[0] for c in children
     }
+    # the URDF's links become shapes in the frames that /tf moves
+    shin = [e for e in entities if e.endswith("/shin_1/shin_1_geom")]
+    assert shin and any("Capsules3D:radii" in b.schema.names for b in entities[shin[0]])
+    assert "shin_1" in np.ravel(column(entities[shin[0]], "CoordinateFrame:frame")).tolist()
+    # rewards and joints are plots, the joints named
+    np.testing.assert_allclose(
+        np.ravel(column(entities["/reward/true"], "Scalars:scalars")),
+        demos.rewards.ravel(),
+        rtol=1e-6,
+    )
+    names = np.ravel(column(entities["/joint_states/effort"], "SeriesLines:names")).tolist()
+    assert names[:2] == ["hip_1", "ankle_1"]
+    # the time axis starts at the recording, not at 1970
+    times = np.concatenate(
+        [
+            b.column("message_log_time").cast("int64").to_numpy()
+            for b in entities["/reward/true"]
+            if "message_log_time" in b.schema.names
+        ]
+    )
+    assert abs(times[0] / 1e9 - time.time()) < 3600 and np.all(np.diff(times) == 50_000_000)
 
 
 def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> None:

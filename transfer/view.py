@@ -1,8 +1,8 @@
 """Replay recorded trajectories in Rerun: the robot in 3D, rewards and actions over time.
 
 ``python -m transfer.view FILE.mcap [--compare FILE2.mcap] [--save OUT.rrd] [--episode K]``
-draws every body from the model's geoms (``/robot_geometry``, the crippled legs in their own
-colour), moves them with the recorded poses (``/tf``) and opens on a view that a person can use
+draws every body from the recorded robot description (``/robot_description``, the crippled legs
+in their own colour), moves them with the recorded poses (``/tf``) and opens on a view that a person can use
 at once: the camera tracks the torso, the floor is sized to the walk, the true and the learned
 reward each on its own axis (a learned reward has its own scale), the reward terms in their own
 panel, the actions one panel per leg (hip and ankle), each series with its own colour and the
@@ -51,13 +51,23 @@ def log_geometry(
     rec: rr.RecordingStream, geometry, root: str, floor: tuple[np.ndarray, np.ndarray]
 ) -> None:
     """Each geom as a static shape under its body's entity (bodies move with their transforms);
-    the floor plane as a box of ``floor`` = (centre, half extents), the ground under the walk."""
+    the floor, at height 0, as a box of ``floor`` = (centre, half extents): the ground under the walk."""
     rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    centre, half = floor
+    rec.log(
+        f"{root}/floor",
+        rr.Boxes3D(
+            centers=[[*centre, -0.001]],
+            half_sizes=[[*half, 0.001]],
+            colors=[[200, 210, 200]],
+            fill_mode="solid",
+        ),
+        static=True,
+    )
     for geom in geometry.geoms:
         size, pos = np.array(geom.size), np.array(geom.position)
         quat, color = np.array(geom.quaternion_xyzw), (np.array(geom.rgba) * 255).astype(np.uint8)
-        base = root if geom.body == geometry.bodies[0] else f"{root}/{geom.body}"
-        path = f"{base}/{geom.name}"
+        path = f"{root}/{geom.body}/{geom.name}"
         if geom.type == "capsule":  # Rerun's capsule starts at its origin and runs along +z
             start = pos - rotate(quat, np.array([0.0, 0.0, size[1]]))
             shape = rr.Capsules3D(
@@ -71,13 +81,13 @@ def log_geometry(
             shape = rr.Ellipsoids3D(
                 centers=[pos], half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid"
             )
-        elif geom.type == "plane":
-            centre, half = floor
-            shape = rr.Boxes3D(
-                centers=[[*centre, pos[2] - 0.001]],
-                half_sizes=[[*half, 0.001]],
-                colors=[[200, 210, 200]],
-                fill_mode="solid",
+        elif geom.type == "cylinder":
+            shape = rr.Cylinders3D(
+                lengths=[2 * size[1]],
+                radii=[size[0]],
+                centers=[pos],
+                quaternions=[rr.Quaternion(xyzw=quat)],
+                colors=[color],
             )
         elif geom.type == "box":
             shape = rr.Boxes3D(

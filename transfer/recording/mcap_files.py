@@ -1,14 +1,20 @@
 """Trajectories to and from MCAP files (protobuf channels, ZSTD chunks).
 
 Channels: ``/step`` (``transfer.Step``: observation, action, true reward and its terms, learned
-reward, flags, next observation), ``/tf`` (``foxglove.FrameTransforms``: every body's pose in the
-world frame), ``/robot_geometry`` (``transfer.RobotGeometry``, once). File metadata ``transfer``:
+reward, flags, next observation: the complete record), and what other tools draw by themselves:
+``/tf`` (``foxglove.FrameTransforms``: every body's pose in the world frame), ``/robot_description``
+(a URDF in a ROS 2 ``std_msgs/msg/String``, once: the links' geometry), ``/joint_states``
+(``sensor_msgs/msg/JointState``: named joint positions and velocities, the actions as efforts),
+``/reward/true``, ``/reward/learned`` and ``/reward/terms/NAME`` (``std_msgs/msg/Float64MultiArray``,
+one value each). Log times are wall-clock nanoseconds from the file's start plus simulated time,
+so a viewer's time axis starts at the recording, not at 1970. File metadata ``transfer``:
 environment, seed, policy, iteration, project version. ``read_demonstrations`` turns a file back
 into ``Demonstrations``, so MCAP is also a demonstration format for the learners.
 """
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -17,18 +23,21 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from google.protobuf.message import Message
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
-from mcap_protobuf.writer import Writer
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from rewards import __version__
 from transfer.common.rollouts import Demonstrations
 from transfer.errors import TransferError
-from transfer.recording import messages
+from transfer.recording import messages, ros2, urdf
 
-STEP_TOPIC, TF_TOPIC, GEOMETRY_TOPIC = "/step", "/tf", "/robot_geometry"
-GEOM_TYPES = {0: "plane", 2: "sphere", 3: "capsule", 4: "ellipsoid", 5: "cylinder", 6: "box"}
+STEP_TOPIC, TF_TOPIC, ROBOT_TOPIC = "/step", "/tf", "/robot_description"
+JOINTS_TOPIC, REWARD_TOPIC = "/joint_states", "/reward"
 
 
 class McapFormatError(TransferError):
@@ -40,42 +49,59 @@ def _mujoco(env: gym.Env) -> tuple[mujoco.MjModel, mujoco.MjData] | None:
     return (base.model, base.data) if hasattr(base, "model") and hasattr(base, "data") else None
 
 
-def _body_names(model: mujoco.MjModel) -> list[str]:
-    return [model.body(i).name or f"body_{i}" for i in range(model.nbody)]
-
-
-def robot_geometry(model: mujoco.MjModel, name: str) -> Any:
-    """Every geom of the model, in its body's frame (MuJoCo quaternions are w, x, y, z)."""
-    bodies = _body_names(model)
-    message = messages.RobotGeometry(model=name, bodies=bodies)
-    for i in range(model.ngeom):
-        w, x, y, z = model.geom_quat[i]
-        message.geoms.add(
-            name=model.geom(i).name or f"geom_{i}",
-            body=bodies[model.geom_bodyid[i]],
-            type=GEOM_TYPES.get(int(model.geom_type[i]), str(int(model.geom_type[i]))),
-            size=model.geom_size[i].tolist(),
-            position=model.geom_pos[i].tolist(),
-            quaternion_xyzw=[x, y, z, w],
-            rgba=model.geom_rgba[i].tolist(),
-        )
-    return message
-
-
 class TrajectoryWriter:
-    """Record rollouts of one environment to an MCAP file; always closes the file (use ``with``)."""
+    """Record rollouts of one environment to an MCAP file; always closes the file (use ``with``).
 
-    def __init__(self, path: Path, env_id: str, **metadata: Any) -> None:
+    ``start_time_ns``: the wall-clock time of the first message (default: now); later messages
+    follow at the environment's simulated time step.
+    """
+
+    def __init__(
+        self, path: Path, env_id: str, start_time_ns: int | None = None, **metadata: Any
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("wb")
-        self._writer = Writer(self._file)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"transfer {__version__}")
         info = {"env_id": env_id, "project_version": __version__, **metadata}
         self._writer.add_metadata("transfer", {k: str(v) for k, v in info.items()})
-        self._geometry_written = False
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._robot_written = False
         self._scratch: mujoco.MjData | None = None
-        self._time_ns = 0
+        self._time_ns = time.time_ns() if start_time_ns is None else start_time_ns
         self.steps = 0
+
+    def _channel(self, topic: str, schema: str, encoding: str, data: bytes) -> int:
+        if topic not in self._channels:
+            if schema not in self._schemas:
+                self._schemas[schema] = self._writer.register_schema(schema, encoding, data)
+            message_encoding = (
+                MessageEncoding.Protobuf
+                if encoding == SchemaEncoding.Protobuf
+                else MessageEncoding.CDR
+            )
+            self._channels[topic] = self._writer.register_channel(
+                topic, message_encoding, self._schemas[schema]
+            )
+        return self._channels[topic]
+
+    def _protobuf(self, topic: str, message: Message, sequence: int = 0) -> None:
+        descriptor = message.DESCRIPTOR
+        channel = self._channel(
+            topic,
+            descriptor.full_name,
+            SchemaEncoding.Protobuf,
+            build_file_descriptor_set(type(message)).SerializeToString(),
+        )
+        self._writer.add_message(
+            channel, self._time_ns, message.SerializeToString(), self._time_ns, sequence
+        )
+
+    def _ros2(self, topic: str, schema: tuple[str, str], data: bytes) -> None:
+        channel = self._channel(topic, schema[0], SchemaEncoding.ROS2, schema[1].encode())
+        self._writer.add_message(channel, self._time_ns, data, self._time_ns)
 
     def write_step(
         self,
@@ -93,14 +119,14 @@ class TrajectoryWriter:
     ) -> None:
         """Log one transition; call it right after ``env.step`` so that body poses are current."""
         sim = _mujoco(env)
-        if sim is not None and not self._geometry_written:
-            self._writer.write_message(
-                GEOMETRY_TOPIC,
-                robot_geometry(sim[0], env.spec.id if env.spec else "model"),
-                log_time=self._time_ns,
-                publish_time=self._time_ns,
+        if sim is not None and not self._robot_written:
+            name = env.spec.id if env.spec else "model"
+            self._ros2(
+                ROBOT_TOPIC,
+                (ros2.STRING_TYPE, ros2.STRING_SCHEMA),
+                ros2.encode_string(urdf.from_model(sim[0], name)),
             )
-            self._geometry_written = True
+            self._robot_written = True
         dt = getattr(env.unwrapped, "dt", 0.05)
         self._time_ns += round(dt * 1e9)
         message = messages.Step(
@@ -116,36 +142,65 @@ class TrajectoryWriter:
             sim_time=(step + 1) * dt,
             next_observation=np.ravel(next_obs).tolist(),
         )
-        for key, value in info.items():
-            if key.startswith("reward_"):
-                message.reward_terms.add(name=key, value=float(value))
-        self._writer.write_message(
-            STEP_TOPIC,
-            message,
-            log_time=self._time_ns,
-            publish_time=self._time_ns,
-            sequence=self.steps,
-        )
-        if sim is not None:
-            # After mj_step, data.xpos still holds the poses computed before the last substep;
-            # recompute them from the current qpos, on a scratch copy so the env is untouched.
-            model, env_data = sim
-            if self._scratch is None:
-                self._scratch = mujoco.MjData(model)
-            data = self._scratch
-            data.qpos[:] = env_data.qpos
-            mujoco.mj_kinematics(model, data)
-            transforms = FrameTransforms()
-            for body, name in enumerate(_body_names(model)[1:], start=1):
-                t = transforms.transforms.add(parent_frame_id="world", child_frame_id=name)
-                t.timestamp.FromNanoseconds(self._time_ns)
-                t.translation.x, t.translation.y, t.translation.z = data.xpos[body]
-                w, x, y, z = data.xquat[body]
-                t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = x, y, z, w
-            self._writer.write_message(
-                TF_TOPIC, transforms, log_time=self._time_ns, publish_time=self._time_ns
+        terms = {k: float(v) for k, v in info.items() if k.startswith("reward_")}
+        for key, value in terms.items():
+            message.reward_terms.add(name=key, value=value)
+        self._protobuf(STEP_TOPIC, message, sequence=self.steps)
+        scalar = (ros2.FLOAT_ARRAY_TYPE, ros2.FLOAT_ARRAY_SCHEMA)
+        self._ros2(f"{REWARD_TOPIC}/true", scalar, ros2.encode_float_array([float(reward)]))
+        if learned_reward is not None:
+            self._ros2(
+                f"{REWARD_TOPIC}/learned", scalar, ros2.encode_float_array([float(learned_reward)])
             )
+        for key, value in terms.items():
+            self._ros2(
+                f"{REWARD_TOPIC}/terms/{key.removeprefix('reward_')}",
+                scalar,
+                ros2.encode_float_array([value]),
+            )
+        if sim is not None:
+            self._write_pose(*sim, np.ravel(action))
         self.steps += 1
+
+    def _write_pose(
+        self, model: mujoco.MjModel, env_data: mujoco.MjData, action: np.ndarray
+    ) -> None:
+        # After mj_step, data.xpos still holds the poses computed before the last substep;
+        # recompute them from the current qpos, on a scratch copy so the env is untouched.
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(model)
+        data = self._scratch
+        data.qpos[:] = env_data.qpos
+        mujoco.mj_kinematics(model, data)
+        transforms = FrameTransforms()
+        for body, name in enumerate(urdf.body_names(model)[1:], start=1):
+            t = transforms.transforms.add(parent_frame_id=urdf.WORLD, child_frame_id=name)
+            t.timestamp.FromNanoseconds(self._time_ns)
+            t.translation.x, t.translation.y, t.translation.z = data.xpos[body]
+            w, x, y, z = data.xquat[body]
+            t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = x, y, z, w
+        self._protobuf(TF_TOPIC, transforms)
+        joints = [
+            j
+            for j in range(model.njnt)
+            if int(model.jnt_type[j])
+            in (mujoco.mjtJoint.mjJNT_HINGE.value, mujoco.mjtJoint.mjJNT_SLIDE.value)
+        ]
+        effort = dict.fromkeys(joints, 0.0)
+        for a in range(min(model.nu, action.size)):
+            if int(model.actuator_trntype[a]) == mujoco.mjtTrn.mjTRN_JOINT.value:
+                effort[int(model.actuator_trnid[a, 0])] = float(action[a])
+        self._ros2(
+            JOINTS_TOPIC,
+            (ros2.JOINT_STATE_TYPE, ros2.JOINT_STATE_SCHEMA),
+            ros2.encode_joint_state(
+                self._time_ns,
+                [model.joint(j).name for j in joints],
+                [float(env_data.qpos[model.jnt_qposadr[j]]) for j in joints],
+                [float(env_data.qvel[model.jnt_dofadr[j]]) for j in joints],
+                [effort[j] for j in joints],
+            ),
+        )
 
     def close(self) -> None:
         if not self._file.closed:
@@ -161,8 +216,11 @@ class TrajectoryWriter:
         self.close()
 
 
-def read_file(path: Path) -> tuple[dict[str, str], list[Any], Any | None, list[Any]]:
-    """(metadata, Step messages, RobotGeometry or None, FrameTransforms) of a platform MCAP file."""
+def read_file(
+    path: Path,
+) -> tuple[dict[str, str], list[Any], urdf.RobotGeometry | None, list[Any]]:
+    """(metadata, Step messages, the robot's geometry or None, FrameTransforms) of a platform
+    MCAP file (the other channels are for other viewers)."""
     path = Path(path)
     try:
         with path.open("rb") as file:
@@ -184,13 +242,12 @@ def read_file(path: Path) -> tuple[dict[str, str], list[Any], Any | None, list[A
                 (dict(m.metadata) for m in reader.iter_metadata() if m.name == "transfer"), {}
             )
             steps, transforms, geometry = [], [], None
-            for _, channel, _, decoded in reader.iter_decoded_messages():
-                if channel.topic == STEP_TOPIC:
-                    steps.append(decoded)
-                elif channel.topic == TF_TOPIC:
-                    transforms.append(decoded)
-                elif channel.topic == GEOMETRY_TOPIC:
-                    geometry = decoded
+            for _, channel, _, decoded in reader.iter_decoded_messages(
+                topics=[STEP_TOPIC, TF_TOPIC]
+            ):
+                (steps if channel.topic == STEP_TOPIC else transforms).append(decoded)
+            for _, _, message in reader.iter_messages(topics=[ROBOT_TOPIC]):
+                geometry = urdf.parse(ros2.decode_string(message.data))
     except McapFormatError:
         raise
     except OSError as error:

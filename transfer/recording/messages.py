@@ -1,10 +1,9 @@
-"""Protobuf messages of the platform's MCAP channels, built from descriptors at import time.
+"""The platform's own protobuf message, built from descriptors at import time.
 
 ``transfer.Step`` (topic ``/step``): one environment step, with its true reward and terms and
-the learned reward when there is one. ``transfer.RobotGeometry`` (topic ``/robot_geometry``,
-once per file): every geom of the MuJoCo model in its body's frame, so a viewer can draw the
-robot from the file alone. Body poses go on ``/tf`` as Foxglove ``FrameTransforms``.
-Protobuf (not JSON) so that Rerun and Foxglove can decode every channel.
+the learned reward when there is one: the complete record, from which demonstrations are read
+back. Protobuf (not JSON) so that Rerun and Foxglove can decode it; what they draw comes from
+the standard messages beside it (``transfer.recording.mcap_files``).
 """
 
 from __future__ import annotations
@@ -54,38 +53,14 @@ def _build() -> dict[str, type]:
             ("next_observation", _F.TYPE_DOUBLE, many, None),
         ],
     )
-    _message(
-        file,
-        "Geom",
-        [
-            ("name", _F.TYPE_STRING, one, None),
-            ("body", _F.TYPE_STRING, one, None),
-            ("type", _F.TYPE_STRING, one, None),  # "sphere", "capsule", "plane", ...
-            ("size", _F.TYPE_DOUBLE, many, None),  # MuJoCo's size: (radius, half-length, ...)
-            ("position", _F.TYPE_DOUBLE, many, None),  # in the body's frame
-            ("quaternion_xyzw", _F.TYPE_DOUBLE, many, None),
-            ("rgba", _F.TYPE_DOUBLE, many, None),
-        ],
-    )
-    _message(
-        file,
-        "RobotGeometry",
-        [
-            ("model", _F.TYPE_STRING, one, None),
-            ("bodies", _F.TYPE_STRING, many, None),
-            ("geoms", _F.TYPE_MESSAGE, many, ".transfer.Geom"),
-        ],
-    )
     pool = descriptor_pool.DescriptorPool()
     pool.Add(file)
     return {
         name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"transfer.{name}"))
-        for name in ("RewardTerm", "Step", "Geom", "RobotGeometry")
+        for name in ("RewardTerm", "Step")
     }
 
 
 _CLASSES = _build()
 RewardTerm = _CLASSES["RewardTerm"]
 Step = _CLASSES["Step"]
-Geom = _CLASSES["Geom"]
-RobotGeometry = _CLASSES["RobotGeometry"]
