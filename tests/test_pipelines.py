@@ -179,7 +179,7 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
             assert len(values) == 500, (stage, series)
     member_shares = json.loads((copy / "inspect.json").read_text())["shares"][1]
     first, second = sorted(member_shares, key=lambda name: -abs(member_shares[name]))[:2]
-    assert {e for e in entities if e.startswith("/heatmaps/")} == {
+    assert {e for e in entities if e.startswith("/heatmaps/") and e.count("/") == 3} == {
         f"/heatmaps/{first}__{second}/learned",
         f"/heatmaps/{first}__{second}/true",
     }
@@ -519,6 +519,7 @@ def test_help_explains_the_commands() -> None:
         ("transfer.agreement", "--episodes"),
         ("transfer.table", "--out"),
         ("transfer.inspect", "--episodes"),
+        ("transfer.record", "--reward"),
         ("transfer.sweep", "status"),
     ):
         result = subprocess.run(

@@ -66,7 +66,7 @@ def main(args) -> int:
     if args.save is not None:
         rec = rr.RecordingStream(APP_ID, recording_id=f"heatmap-{artifact.ref}")
         rec.set_log_time_enabled(False)
-        rec.save(args.save, default_blueprint=blueprint(slices))
+        rec.save(args.save, default_blueprint=blueprint(slices, timeline=False))
         log_heatmaps(rec, slices, learned, truth)
         rec.flush()
         print(f"wrote {args.save}; open it with `rerun {args.save}`")

@@ -78,7 +78,7 @@ def log_view(
     import rerun.blueprint as rrb
 
     from envs.ant import state_reward
-    from transfer.recording.heatmaps import APP_ID, Slices, log_heatmaps, net_reward, pair_entity
+    from transfer.recording.heatmaps import APP_ID, Slices, log_heatmaps, net_reward, views
 
     rec = rr.RecordingStream(
         APP_ID, recording_id=f"{run_dir.name}-inspect-seed{config['seeds'][member]}"
@@ -107,10 +107,11 @@ def log_view(
 
         series("rewards/learned", values.z_learned, "learned (standardized)", (230, 159, 0))
         series("rewards/true", values.z_true, "true state reward (standardized)", (0, 114, 178))
-        series("disagreement/total", values.disagreement, "learned - true", (0, 0, 0))
+        series("disagreement/total", values.disagreement, "learned - true", (220, 220, 220))
         for k, (group, contribution) in enumerate(values.grouped().items()):
-            color = tuple(int(c * 255) for c in _color(k))
-            series(f"disagreement/parts/{k:02d}", contribution, group, color)
+            if np.abs(contribution).max() > 1e-9:  # parts the reward does not read stay out
+                color = tuple(int(c * 255) for c in _color(k))
+                series(f"disagreement/parts/{k:02d}", contribution, group, color)
         tabs.append(
             rrb.Vertical(
                 rrb.TimeSeriesView(
@@ -128,16 +129,7 @@ def log_view(
     pair = tuple(OBSERVATION_NAMES[i] for i in order)
     slices = Slices.around(everything, [pair])
     log_heatmaps(rec, slices, slices.evaluate(net_reward(net)), slices.evaluate(state_reward))
-    heatmaps = rrb.Horizontal(
-        *[
-            rrb.Spatial2DView(
-                origin=f"{pair_entity(pair)}/{kind}",
-                name=f"{kind} reward: {pair[1]} (up) vs {pair[0]} (right)",
-            )
-            for kind in ("learned", "true")
-        ],
-        name="heatmaps where they disagree",
-    )
+    heatmaps = rrb.Horizontal(*views(slices), name="heatmaps where they disagree")
     rec.save(path, default_blueprint=rrb.Blueprint(rrb.Tabs(*tabs, heatmaps), collapse_panels=True))
     rec.flush()
     return shown

@@ -38,7 +38,8 @@ from transfer.recording.heatmaps import (
     DEFAULT_PAIRS,
     Slices,
     blueprint,
-    log_heatmaps,
+    log_grids,
+    log_scales,
     net_reward,
     save_png,
 )
@@ -350,15 +351,18 @@ def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learn
     existing = len(list(folder.glob("heatmaps*.rrd"))) if folder.exists() else 0
     folder.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(APP_ID, recording_id=f"{run.dir.name}-{stage}-heatmaps-{existing}")
+    rec.set_log_time_enabled(False)  # one timeline: irl_iteration
     rec.save(
         folder / (f"heatmaps-{existing}.rrd" if existing else "heatmaps.rrd"),
         default_blueprint=blueprint(slices),
     )
+    log_scales(rec, slices)
+    log_grids(rec, slices, "true", truth, static=True)
 
     def log(learner: Learner) -> None:
         rec.set_time("irl_iteration", sequence=learner.iteration)
         learned = slices.evaluate(net_reward(learner.reward_net(0)))
-        log_heatmaps(rec, slices, learned, truth)
+        log_grids(rec, slices, "learned", learned)
         rec.flush()
         if (
             learner.iteration == run.config.learner.iterations

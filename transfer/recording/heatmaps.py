@@ -2,7 +2,11 @@
 
 Values are standardized over each grid (a learned reward is defined only up to shift and
 scale) and drawn with one fixed colour range, so that learned and true rewards, and one
-iteration and the next, are comparable at a glance.
+iteration and the next, are comparable at a glance. In Rerun each grid is a colour-mapped
+image in pixel units with its scales drawn beside it: ticks labelled with the features' values,
+the features' names and a colour bar; ``transfer.heatmap``, a run's ``heatmaps.rrd`` and
+``transfer.inspect`` share ``Slices.around`` (ranges from the data, the torso above the floor)
+and ``GRID_SIZE``.
 """
 
 from __future__ import annotations
@@ -98,42 +102,133 @@ def pair_entity(pair: tuple[str, str]) -> str:
     return f"heatmaps/{pair[0]}__{pair[1]}"
 
 
-def log_heatmaps(
-    rec: rr.RecordingStream,
-    slices: Slices,
-    learned: list[np.ndarray],
-    truth: list[np.ndarray] | None,
-) -> None:
-    """Standardized grids as colour-mapped images with a fixed range (rows flipped: y grows upward)."""
+KINDS = {"learned": "learned reward", "true": "true reward (state part)"}
+TICKS = 5
+_INK = (220, 220, 220)
+
+
+def _label(value: float) -> str:
+    return f"{value:.2g}" if abs(value) < 10 else f"{value:.0f}"
+
+
+def log_scales(rec: rr.RecordingStream, slices: Slices) -> None:
+    """What makes a bare image readable, static beside each grid (pixel units, y down): the
+    frame, ticks labelled with feature values on both axes, each axis's feature name, and a
+    colour bar of the fixed range with its ends and middle labelled."""
+    size = slices.states[0].shape[0] if slices.states else GRID_SIZE
     for i, pair in enumerate(slices.pairs):
-        rec.log(
-            f"{pair_entity(pair)}/learned",
-            rr.DepthImage(
-                standardize(learned[i])[::-1].astype(np.float32),
-                colormap="viridis",
-                depth_range=COLOR_RANGE,
-            ),
-        )
-        if truth is not None:
+        x_min, x_max, y_min, y_max = slices.extents[i]
+        at = np.linspace(0, size, TICKS)
+        for kind in KINDS:
+            root = f"{pair_entity(pair)}/{kind}"
+            ticks = [[[p, size], [p, size + 1.5]] for p in at] + [[[0, p], [-1.5, p]] for p in at]
             rec.log(
-                f"{pair_entity(pair)}/true",
-                rr.DepthImage(
-                    standardize(truth[i])[::-1].astype(np.float32),
-                    colormap="viridis",
-                    depth_range=COLOR_RANGE,
+                f"{root}/axes/lines",
+                rr.LineStrips2D(
+                    [[[0, 0], [size, 0], [size, size], [0, size], [0, 0]], *ticks],
+                    colors=[_INK],
+                    radii=[0.12],
                 ),
+                static=True,
+            )
+            values = [_label(v) for v in np.linspace(x_min, x_max, TICKS)] + [
+                _label(v) for v in np.linspace(y_max, y_min, TICKS)
+            ]
+            rec.log(
+                f"{root}/axes/ticks",
+                rr.Points2D(
+                    [[p, size + 3.5] for p in at] + [[-5.0, p] for p in at],
+                    labels=values,
+                    radii=[0.01],
+                    colors=[_INK],
+                    show_labels=True,
+                ),
+                static=True,
+            )
+            rec.log(
+                f"{root}/axes/names",
+                rr.Points2D(
+                    [[size / 2, size + 7.5], [-5.0, -4.0]],
+                    labels=[f"{pair[0]} →", f"↑ {pair[1]}"],
+                    radii=[0.01],
+                    colors=[_INK],
+                    show_labels=True,
+                ),
+                static=True,
+            )
+            bar = np.linspace(COLOR_RANGE[1], COLOR_RANGE[0], size, dtype=np.float32)
+            rec.log(
+                f"{root}/colour_bar",
+                rr.Transform3D(translation=[size + 4.0, 0.0, 0.0]),
+                rr.DepthImage(
+                    np.repeat(bar[:, None], 3, axis=1), colormap="viridis", depth_range=COLOR_RANGE
+                ),
+                static=True,
+            )
+            rec.log(
+                f"{root}/colour_bar/labels",
+                rr.Points2D(
+                    [[6.5, 0.5], [11.5, size / 2], [6.5, size - 0.5]],
+                    labels=[f"{COLOR_RANGE[1]:+g}", "0 (standardized)", f"{COLOR_RANGE[0]:+g}"],
+                    radii=[0.01],
+                    colors=[_INK],
+                    show_labels=True,
+                ),
+                static=True,
             )
 
 
-def blueprint(slices: Slices) -> rrb.Blueprint:
-    views = [
+def log_grids(
+    rec: rr.RecordingStream,
+    slices: Slices,
+    kind: str,
+    grids: list[np.ndarray],
+    static: bool = False,
+) -> None:
+    """Standardized grids of one ``kind`` (``learned`` or ``true``) as colour-mapped images with
+    the fixed range (rows flipped: y grows upward), at the stream's current time or static."""
+    for pair, grid in zip(slices.pairs, grids, strict=True):
+        rec.log(
+            f"{pair_entity(pair)}/{kind}",
+            rr.DepthImage(
+                standardize(grid)[::-1].astype(np.float32),
+                colormap="viridis",
+                depth_range=COLOR_RANGE,
+            ),
+            static=static,
+        )
+
+
+def log_heatmaps(
+    rec: rr.RecordingStream, slices: Slices, learned: list[np.ndarray], truth: list[np.ndarray]
+) -> None:
+    """A finished reward's heatmaps beside the truth, with their scales, all static."""
+    log_scales(rec, slices)
+    log_grids(rec, slices, "true", truth, static=True)
+    log_grids(rec, slices, "learned", learned, static=True)
+
+
+def views(slices: Slices) -> list[rrb.Spatial2DView]:
+    """One 2D view per pair and kind, framed on the grid with its axes and colour bar."""
+    size = slices.states[0].shape[0] if slices.states else GRID_SIZE
+    return [
         rrb.Spatial2DView(
-            origin=f"{pair_entity(p)}/{kind}", name=f"{kind}: {p[1]} (up) vs {p[0]} (right)"
+            origin=f"{pair_entity(p)}/{kind}",
+            name=f"{title}: {p[1]} vs {p[0]}",
+            visual_bounds=rrb.VisualBounds2D(x_range=[-14, size + 24], y_range=[-7, size + 12]),
         )
         for p in slices.pairs
-        for kind in ("learned", "true")
+        for kind, title in KINDS.items()
     ]
-    return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+
+
+def blueprint(slices: Slices, timeline: bool = True) -> rrb.Blueprint:
+    """The heatmaps in a grid; ``timeline=False`` hides the time panel of a static recording."""
+    return rrb.Blueprint(
+        rrb.Grid(*views(slices), grid_columns=2),
+        rrb.TimePanel(state="expanded" if timeline else "hidden"),
+        collapse_panels=True,
+    )
 
 
 def save_png(
