@@ -154,9 +154,13 @@ def blueprint(roots: list[str], legs: list[str], has_learned: bool, terms: bool)
                 origin="rewards/terms", name="true reward's terms", plot_legend=legend
             )
         )
+    # small panels: the colours are in the title, not in a legend over the data
+    colours = "hip blue, ankle orange" + (" (compare: sky, red)" if len(roots) > 1 else "")
     actions = [
         rrb.TimeSeriesView(
-            origin=f"actions/{leg}", name=f"actions, {leg.replace('_', ' ')}", plot_legend=legend
+            origin=f"actions/{leg}",
+            name=f"actions, {leg.replace('_', ' ')}: {colours}",
+            plot_legend=rrb.PlotLegend(visible=False),
         )
         for leg in legs
     ]
