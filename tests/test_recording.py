@@ -12,18 +12,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+import torch
 from mcap.reader import make_reader
 from mcap.writer import Writer as RawWriter
 from mcap_protobuf.decoder import DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 import envs
+from envs.ant import OBSERVATION_NAMES
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
 from transfer.common.rollouts import collect
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
-from transfer.recording.mcap_files import McapFormatError, TrajectoryWriter, read_demonstrations
+from transfer.recording.mcap_files import (
+    McapFormatError,
+    TrajectoryWriter,
+    read_demonstrations,
+    read_file,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES, STEPS = 2, 500
@@ -242,7 +249,12 @@ def test_view_opens_on_a_tracked_robot_and_plots_each_reward_on_its_own_axis(
     assert (
         views["true reward's terms"]["space_origin"] == "rewards/terms"
     )  # not on the reward's axis
-    assert {f"actions, leg {k}" for k in range(1, 5)} <= set(views)
+    actions = {name: v for name, v in views.items() if name.startswith("actions, leg ")}
+    assert sorted(name[: len("actions, leg K")] for name in actions) == [
+        f"actions, leg {k}" for k in range(1, 5)
+    ]
+    # small panels name their colours instead of a legend over the data
+    assert all("hip blue, ankle orange" in n and not v["visible"] for n, v in actions.items())
 
 
 def test_rerun_mcap_convert_draws_the_robot_and_plots_on_the_recordings_clock(
@@ -317,9 +329,43 @@ def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> N
     )
     assert result.returncode == 0, result.stderr
     entities = chunks(rrd)
+    demos = load_demos(str(DEFAULT_DEMOS))
     for pair in ("torso_vx__torso_vy", "torso_z__torso_vx"):
+        x, y = (OBSERVATION_NAMES.index(n) for n in pair.split("__"))
         for kind in ("learned", "true"):
-            assert "DepthImage:buffer" in entities[f"/heatmaps/{pair}/{kind}"][0].schema.names
+            root = f"/heatmaps/{pair}/{kind}"
+            assert "DepthImage:buffer" in entities[root][0].schema.names
+            # feature values on both axes: x ticks left to right, then y ticks top to bottom
+            ticks = [
+                float(v)
+                for v in np.ravel(column(entities[f"{root}/axes/ticks"], "Points2D:labels"))
+            ]
+            x_ticks, y_ticks = ticks[:5], ticks[5:]
+            assert x_ticks == sorted(x_ticks) and y_ticks == sorted(y_ticks, reverse=True)
+            assert (
+                x_ticks[0]
+                < demos.observations[..., x].min()
+                < demos.observations[..., x].max()
+                < x_ticks[-1]
+            )
+            assert y_ticks[-1] < demos.observations[..., y].min()
+            names = np.ravel(column(entities[f"{root}/axes/names"], "Points2D:labels")).tolist()
+            assert names == [f"{pair.split('__')[0]} →", f"↑ {pair.split('__')[1]}"]
+            # the colour scale: the fixed range, labelled at its ends
+            bar = np.ravel(
+                column(entities[f"{root}/colour_bar/labels"], "Points2D:labels")
+            ).tolist()
+            assert bar[0] == "+3" and bar[-1] == "-3"
+            assert np.ravel(
+                column(entities[f"{root}/colour_bar"], "DepthImage:depth_range")
+            ).tolist() == [-3.0, 3.0]
+    # one recording of static grids: no timeline at all
+    assert not any(
+        name in ("log_time", "log_tick")
+        for batches in entities.values()
+        for b in batches
+        for name in b.schema.names
+    )
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert DEFAULT_DEMOS.exists()
 
@@ -333,3 +379,46 @@ def test_heatmap_grids_stay_where_the_robot_can_be() -> None:
     assert x_min >= 0.25  # the torso sphere's centre never goes below its radius
     assert y_min < demos.observations[..., 13].min()  # velocities are padded freely
     assert slices.states[0].shape == (GRID_SIZE, GRID_SIZE, 111)
+
+
+def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "registry"))
+    net = RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16, 16)), seed=3)
+    Registry().save(
+        "ant_reward",
+        net,
+        algorithm="ml_irl",
+        config={},
+        source_env={"id": "transfer/CustomAnt-v0", "observation_shape": [111], "action_shape": [8]},
+    )
+    expert = ROOT / "assets" / "experts" / "custom_ant" / "policy"
+    out = tmp_path / "expert.mcap"
+
+    def record(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "transfer.record", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            env={**os.environ},
+        )
+
+    result = record(
+        str(expert), "--env", "disabled_ant", "--out", str(out), "--reward", "ant_reward"
+    )
+    assert result.returncode == 0, result.stderr
+    demos = read_demonstrations(out)
+    assert demos.env_id == "transfer/DisabledAnt-v0" and demos.episodes == 1
+    _, steps, geometry, _ = read_file(out)
+    with torch.no_grad():
+        expected = net(torch.as_tensor(demos.observations[0], dtype=torch.float32)).numpy()
+    np.testing.assert_allclose([m.learned_reward for m in steps], expected, rtol=1e-5, atol=1e-6)
+    assert geometry is not None and "shin_1" in geometry.bodies
+    for args, message in (
+        ((str(tmp_path / "none"), "--env", "custom_ant", "--out", str(out)), "no such file"),
+        ((str(expert), "--env", "custom_ant", "--out", str(out), "--reward", "nope"), "nope"),
+        ((str(expert), "--env", "custom_ant", "--out", str(tmp_path / "x.txt")), ".mcap"),
+    ):
+        result = record(*args)
+        assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
+        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr

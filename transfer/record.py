@@ -1,0 +1,81 @@
+"""Record a saved policy's episodes to MCAP, with a registry reward beside the true one.
+
+``python -m transfer.record POLICY --env disabled_ant --out FILE.mcap [--reward NAME@VERSION]``
+plays ``POLICY`` (a policy file pair ``POLICY.json`` + ``POLICY.safetensors``: a run's
+``stages/*/policies/seed-K``, or the shipped expert ``assets/experts/custom_ant/policy``) with its
+mean action, episode k reset with seed ``--seed + k``, and writes every step (see
+``transfer.recording.mcap_files``); ``--reward`` adds the learned reward of each step. Open the
+file with ``python -m transfer.view`` or ``rerun FILE.mcap``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import envs
+from rewards import storage
+from rewards.registry import Registry, RegistryError
+from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.common.rollouts import evaluate
+from transfer.experiments.stages import recorded_reward
+from transfer.recording.mcap_files import TrajectoryWriter
+from transfer.rl.policy import Policy
+
+
+def main(args) -> int:
+    stem = (
+        args.policy.with_suffix("")
+        if args.policy.suffix in (".json", ".safetensors")
+        else args.policy
+    )
+    for path in (stem.with_suffix(".json"), stem.with_suffix(".safetensors")):
+        if not path.is_file():
+            raise UsageError(f"{path}: no such file (POLICY names a .json + .safetensors pair)")
+    if args.episodes < 1:
+        raise UsageError("--episodes must be at least 1")
+    if args.out.suffix != ".mcap":
+        raise UsageError(f"{args.out}: the output is an .mcap file")
+    try:
+        policy = Policy.load(stem)
+    except storage.CorruptFileError as error:
+        raise UsageError(str(error)) from None
+    learned, reference = None, None
+    if args.reward is not None:
+        try:
+            artifact = Registry().load(args.reward)
+        except RegistryError as error:
+            raise UsageError(str(error)) from None
+        learned, reference = recorded_reward(artifact.net), artifact.ref
+    with TrajectoryWriter(
+        args.out,
+        envs.resolve_env_id(args.env),
+        seed=args.seed,
+        policy=str(stem),
+        **({"reward": reference} if reference else {}),
+    ) as writer:
+        returns = evaluate(policy, args.env, args.episodes, args.seed, writer, learned)
+    print(
+        f"wrote {args.out}: {args.episodes} episode(s) of {stem.name} in {args.env}, "
+        f"true return {', '.join(f'{r:.1f}' for r in returns)}"
+    )
+    return 0
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="python -m transfer.record", description=__doc__.split("\n")[0])
+    parser.add_argument("policy", type=Path, help="policy file pair, without or with its suffix")
+    parser.add_argument("--env", type=env_name, required=True, help="environment to play it in")
+    parser.add_argument("--out", type=Path, required=True, help="the .mcap file to write")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes to record")
+    parser.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
+    parser.add_argument(
+        "--reward",
+        default=None,
+        help="registry reward (NAME[@VERSION]) recorded beside the true one",
+    )
+    return parser
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, build_parser()))
