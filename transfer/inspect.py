@@ -138,7 +138,7 @@ def log_view(
 def _color(k: int) -> tuple[float, float, float]:
     import matplotlib
 
-    return matplotlib.colormaps["tab20"](k % 20)[:3]
+    return matplotlib.colormaps["tab10"](k % 10)[:3]
 
 
 def expert_mean_state(config: dict) -> np.ndarray:

@@ -215,7 +215,7 @@ def views(slices: Slices) -> list[rrb.Spatial2DView]:
         rrb.Spatial2DView(
             origin=f"{pair_entity(p)}/{kind}",
             name=f"{title}: {p[1]} vs {p[0]}",
-            visual_bounds=rrb.VisualBounds2D(x_range=[-14, size + 24], y_range=[-7, size + 12]),
+            visual_bounds=rrb.VisualBounds2D(x_range=[-14, size + 24], y_range=[-7, size + 14]),
         )
         for p in slices.pairs
         for kind, title in KINDS.items()
