@@ -112,6 +112,9 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     assert {
         row for c in iterations for row in c.to_record_batch().column("irl_iteration").to_pylist()
     } == {1, 2}
+    # one timeline (no wall-clock log_time); the truth and the scales static, drawn once
+    assert {name for c in chunks for name in c.timeline_names} == {"irl_iteration"}
+    assert all(not c.timeline_names for c in chunks if "/learned" not in c.entity_path)
     assert (tmp_path / "run" / "heatmaps.png").read_bytes()[:4] == b"\x89PNG"
     for episode in (
         "1_ml_irl_source/samples/iteration-2.mcap",
