@@ -6,9 +6,9 @@ and ML-IRL settings (C++ kernel, (64, 64) SAC, (128, 128) reward on all 111 entr
   (a) the environment alone: ``SAC.step_envs`` with random actions (every member's env);
   (b) the SAC update alone, the replay buffer pre-filled with 125,000 transitions per member
       (the mean buffer of a ``quick`` ML-IRL run);
-  (c) the same update on a learned reward: the per-step relabelling of the new transition and
-      the relabelling of the whole buffer that each ML-IRL iteration (2,500 steps) begins with,
-      amortized over its steps;
+  (c) the same update on a learned reward: the relabelling of new transitions (one reward call
+      per ``RELABEL_BLOCK`` steps, as ``SAC.learn`` does) and of the whole buffer that each ML-IRL
+      iteration (2,500 steps) begins with, amortized over its steps;
   (d) ML-IRL iterations as a ``quick`` data-transfer run makes them in Disabled-Ant:
       ``MLIRL.step`` (SAC phase, reward gradient, metrics), with one evaluation and one
       checkpoint amortized over the 10 iterations between two of them;
@@ -67,18 +67,33 @@ def learned_reward(members: int):
     return reward_fn
 
 
+ROUNDS = 8
+"""(b) and (c) are timed in alternating short windows and each is the median of its windows, so
+that a load elsewhere on the machine falls on both alike"""
+
+
 def components(members: int, seconds: float) -> dict[str, float]:
+    from transfer.rl.sac import RELABEL_BLOCK
+
     agent = filled_agent(members)
     env = rate(lambda: agent.step_envs(random=True), seconds)
-    update = rate(agent.update, seconds)
     reward_fn = learned_reward(members)
 
-    def relabelled_update():
-        slot = agent.buffer.position
-        agent.buffer.relabel(reward_fn, slot, slot + 1)
-        agent.update(learned=True)
+    pending = 0
 
-    per_step = rate(relabelled_update, seconds)
+    def relabelled_update():  # as SAC.learn does it: new transitions in blocks
+        nonlocal pending
+        pending += 1
+        if pending == RELABEL_BLOCK:
+            agent.buffer.relabel_newest(reward_fn, pending)
+            pending = 0
+        agent.update(learned=True, newest_left_out=pending)
+
+    windows = [
+        (rate(agent.update, seconds / ROUNDS), rate(relabelled_update, seconds / ROUNDS))
+        for _ in range(ROUNDS)
+    ]
+    update, per_step = (float(np.median(column)) for column in zip(*windows, strict=True))
     start = time.perf_counter()
     agent.buffer.relabel(reward_fn, 0, FILLED)
     full = time.perf_counter() - start
@@ -130,7 +145,7 @@ def pipeline(members: int) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=5.0, help="per component measurement")
+    parser.add_argument("--seconds", type=float, default=8.0, help="per component measurement")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)

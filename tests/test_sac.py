@@ -9,10 +9,11 @@ import torch
 from rewards import storage
 from transfer.common.rollouts import evaluate
 from transfer.rl import native
+from transfer.rl.buffers import ReplayBuffer
 from transfer.rl.networks import forward
 from transfer.rl.optim import FlatAdam
 from transfer.rl.policy import Policy, squash
-from transfer.rl.sac import SAC, SACConfig
+from transfer.rl.sac import RELABEL_BLOCK, SAC, SACConfig
 
 
 def small_config(**overrides) -> SACConfig:
@@ -153,6 +154,9 @@ def test_tampered_checkpoint_is_refused(tmp_path) -> None:
 
 def test_a_learned_reward_labels_each_stored_transition_once_per_learn_call() -> None:
     agent = SAC("Pendulum-v1", [0, 1], small_config())
+    agent.buffer.learned[:] = (
+        np.nan
+    )  # a transition drawn before it is relabelled poisons the update
     calls = []
 
     def reward_fn(batch):
@@ -160,8 +164,11 @@ def test_a_learned_reward_labels_each_stored_transition_once_per_learn_call() ->
         return torch.full(batch.rewards.shape, 60.0)
 
     agent.learn(260, reward_fn=reward_fn)
-    assert calls == [(2, 1, 3)] * 260 and agent.updates == 60  # the buffer was empty: each new one
+    # the buffer was empty: new transitions in blocks of RELABEL_BLOCK (the first when it is all
+    # there is), the rest when the call ends
+    assert calls == [(2, 1, 3)] + [(2, RELABEL_BLOCK, 3)] * 4 + [(2, 3, 3)] and agent.updates == 60
     assert (agent.buffer.learned[:, :260] == 60).all() and (agent.buffer.rewards[:, :260] < 0).all()
+    assert torch.isfinite(agent.params).all()  # no update drew a slot before its block was done
     # A constant reward c gives soft Q-values near c / (1 - gamma) minus entropy terms:
     # with rewards of 60 the critics' values are far above the environment's (negative) returns.
     batch = agent.buffer.sample(64, agent.torch_gens)
@@ -172,10 +179,23 @@ def test_a_learned_reward_labels_each_stored_transition_once_per_learn_call() ->
     agent.learn(
         2, reward_fn=lambda b: calls.append(b.observations.shape[1]) or -b.observations[..., 0]
     )
-    assert calls == [260, 1, 1]
+    assert calls == [260, 2]
     np.testing.assert_array_equal(
         agent.buffer.learned[:, :262], -agent.buffer.observations[:, :262, 0]
     )
+
+
+def test_draws_leave_out_the_newest_transitions_across_the_wrap() -> None:
+    buffer = ReplayBuffer(1, 10, 1, 1)
+    for i in range(13):  # wrapped: slots 0-2 hold the newest three, slot 3 the oldest
+        buffer.add(np.full((1, 1), i), np.zeros((1, 1)), np.zeros(1), np.zeros((1, 1)), np.zeros(1))
+    generator = torch.Generator().manual_seed(0)
+    drawn = buffer.sample_index(5_000, [generator], newest_left_out=3)
+    assert set(drawn.flatten().tolist()) == set(range(3, 10))
+    assert set(buffer.sample_index(5_000, [generator]).flatten().tolist()) == set(range(10))
+    seen = []
+    buffer.relabel_newest(lambda b: seen.append(b.observations.flatten().tolist()) or b.rewards, 4)
+    assert seen == [[9.0], [10.0, 11.0, 12.0]]  # one call per contiguous run, oldest first
 
 
 def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:

@@ -67,14 +67,25 @@ class ReplayBuffer:
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample_index(self, batch_size: int, generators: Sequence[torch.Generator]) -> torch.Tensor:
+    def sample_index(
+        self, batch_size: int, generators: Sequence[torch.Generator], newest_left_out: int = 0
+    ) -> torch.Tensor:
         """Uniform minibatch slots, (members, batch_size) int64; member i's come from
-        ``generators[i]`` alone."""
+        ``generators[i]`` alone. The ``newest_left_out`` most recent transitions are not drawn
+        (those not yet relabelled): draws r count from the oldest stored slot."""
+        high = self.size - newest_left_out
+        if high <= 0:
+            raise ValueError(
+                f"no transitions to sample: {self.size} stored, {newest_left_out} left out"
+            )
         if len(generators) == 1:
-            return torch.randint(0, self.size, (1, batch_size), generator=generators[0])
-        return torch.stack(
-            [torch.randint(0, self.size, (batch_size,), generator=g) for g in generators]
-        )
+            draws = torch.randint(0, high, (1, batch_size), generator=generators[0])
+        else:
+            draws = torch.stack(
+                [torch.randint(0, high, (batch_size,), generator=g) for g in generators]
+            )
+        oldest = (self.position - self.size) % self.capacity  # 0 until the buffer wraps
+        return (draws + oldest) % self.capacity if oldest else draws
 
     def batch(self, index: torch.Tensor, device: torch.device | str = "cpu") -> Batch:
         """The transitions at ``index`` (members, batch_size), as from ``sample_index``."""
@@ -91,6 +102,16 @@ class ReplayBuffer:
     def rows(self, start: int, stop: int) -> Batch:
         """Slots [start, stop) of every member, as views of the buffer's memory."""
         return Batch(*(torch.from_numpy(getattr(self, name)[:, start:stop]) for name in FIELDS))
+
+    def relabel_newest(self, reward_fn, count: int) -> None:
+        """``learned`` of the ``count`` most recently added slots (across the wrap), in one call
+        per contiguous run."""
+        start = (self.position - count) % self.capacity
+        if start + count <= self.capacity:
+            self.relabel(reward_fn, start, start + count)
+        else:
+            self.relabel(reward_fn, start, self.capacity)
+            self.relabel(reward_fn, 0, start + count - self.capacity)
 
     def relabel(self, reward_fn, start: int, stop: int, chunk: int = 65_536) -> None:
         """``learned`` of slots [start, stop) from ``reward_fn(Batch) -> (members, rows)``, in

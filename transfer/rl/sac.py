@@ -59,6 +59,9 @@ from transfer.rl.policy import (
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
+RELABEL_BLOCK = 64
+"""env steps whose new transitions one learned-reward call relabels (a torch call per step cost
+more than the reward's arithmetic); they are drawn for updates from then on"""
 
 
 def side_by_side(x: torch.Tensor) -> torch.Tensor:
@@ -228,11 +231,12 @@ class SAC:
         return log_prob(mean, raw_log_std, actions.to(self.device)).cpu()
 
     # ----------------------------------------------------------------------------- learning
-    def update(self, learned: bool = False) -> dict[str, torch.Tensor]:
+    def update(self, learned: bool = False, newest_left_out: int = 0) -> dict[str, torch.Tensor]:
         """One gradient step of every learner, on the env's rewards or, with ``learned``, on the
-        buffer's relabelled ones (``learn`` keeps them current); returns per-learner losses."""
+        buffer's relabelled ones (``learn`` keeps them current; the ``newest_left_out`` latest
+        transitions, not relabelled yet, are not drawn); returns per-learner losses."""
         cfg = self.config
-        index = self.buffer.sample_index(cfg.batch_size, self.torch_gens)
+        index = self.buffer.sample_index(cfg.batch_size, self.torch_gens, newest_left_out)
         rewards = self.buffer.learned_rewards(index).to(self.device) if learned else None
         metrics = self._step(index, None, rewards, self._noise(cfg.batch_size))
         self.updates += 1
@@ -513,8 +517,12 @@ class SAC:
         once ``learning_starts`` steps have passed. Continues from where the last call stopped.
 
         With ``reward_fn`` the updates use its rewards instead of the env's: it is fixed for the
-        call, so every stored transition is relabelled once now and each new one as it comes."""
+        call, so every stored transition is relabelled once now, and new ones in blocks of
+        ``RELABEL_BLOCK`` steps (one reward call per block, not per step); until its block is
+        relabelled a new transition is not drawn. Blocks count from the call's start, so a run
+        resumed at a call boundary relabels the same blocks."""
         cfg = self.config
+        pending = 0
         if reward_fn is not None:
             self.buffer.relabel(reward_fn, 0, self.buffer.size)
         bar = tqdm(
@@ -523,10 +531,12 @@ class SAC:
         start, start_updates, last = time.perf_counter(), self.updates, {}
         for _ in range(steps):
             warm_up = self.steps < cfg.learning_starts
-            slot = self.buffer.position
             finished = self.step_envs(random=warm_up)
             if reward_fn is not None:
-                self.buffer.relabel(reward_fn, slot, slot + 1)
+                pending += 1
+                if pending == RELABEL_BLOCK or pending >= self.buffer.size:
+                    self.buffer.relabel_newest(reward_fn, pending)
+                    pending = 0
             for member, ret, length in finished:
                 if log:
                     log(
@@ -540,7 +550,7 @@ class SAC:
                     )
             if not warm_up:
                 for _ in range(cfg.updates_per_step):
-                    last = self.update(learned=reward_fn is not None)
+                    last = self.update(learned=reward_fn is not None, newest_left_out=pending)
             if log and self.steps % log_every == 0 and last:
                 elapsed = time.perf_counter() - start
                 log(
@@ -564,6 +574,8 @@ class SAC:
                     updates_s=f"{(self.updates - start_updates) / elapsed:.0f}",
                     ret=f"{self.stats.mean_recent():.1f}",
                 )
+        if reward_fn is not None and pending:
+            self.buffer.relabel_newest(reward_fn, pending)
         bar.close()
         return self
 
