@@ -15,6 +15,7 @@ parameters carry a leading (N,) dimension (ML-IRL over several seeds).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from itertools import pairwise
 from typing import Any, Literal
@@ -86,6 +87,29 @@ def features(
     return x
 
 
+Layers = Sequence[tuple[torch.Tensor, torch.Tensor]]
+"""(weight, bias) per layer: (in, out) and (out,), or for a population (N, in, out) and (N, 1, out)"""
+
+
+def matmul(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """x @ w; for a population (N, rows, k) @ (N, k, cols), a plain 2-D product when N is 1,
+    which runs faster than a batch of one."""
+    if x.dim() == w.dim() == 3 and x.shape[0] == w.shape[0] == 1:
+        return torch.mm(x[0], w[0]).unsqueeze(0)
+    return torch.matmul(x, w)
+
+
+def mlp(layers: Layers, x: torch.Tensor) -> torch.Tensor:
+    """A ReLU MLP's forward pass, for one network or a population: x (..., in) or (N, batch, in).
+    The one MLP evaluation of the project: rewards here, SAC's actor and critics in
+    ``transfer.rl`` (which adds hand-written backward passes)."""
+    for i, (weight, bias) in enumerate(layers):
+        x = matmul(x, weight) + bias
+        if i < len(layers) - 1:
+            x = torch.relu(x)
+    return x
+
+
 def forward(
     spec: RewardSpec,
     weights: list[torch.Tensor],
@@ -95,12 +119,7 @@ def forward(
 ) -> torch.Tensor:
     """Rewards of shape obs.shape[:-1]. Weights are (in, out) or, for a population, (N, in, out)
     with obs (N, batch, obs_dim); biases (out,) or (N, 1, out)."""
-    x = features(spec, obs, actions)
-    for i, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
-        x = torch.matmul(x, weight) + bias
-        if i < len(weights) - 1:
-            x = torch.relu(x)
-    x = x.squeeze(-1)
+    x = mlp(list(zip(weights, biases, strict=True)), features(spec, obs, actions)).squeeze(-1)
     if spec.clamp is not None:
         x = x.clamp(-spec.clamp, spec.clamp)
     if spec.out_shift != 0.0 or spec.out_scale != 1.0:

@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from rewards import storage
+from rewards.nets import mlp
 from transfer.common.rollouts import evaluate
 from transfer.rl import native
 from transfer.rl.buffers import ReplayBuffer
-from transfer.rl.networks import forward
 from transfer.rl.optim import FlatAdam
 from transfer.rl.policy import Policy, squash
 from transfer.rl.sac import RELABEL_BLOCK, SAC, SACConfig
@@ -41,11 +41,11 @@ def autograd_gradient(agent: SAC, batch, rewards, next_noise, noise) -> torch.Te
 
     def q(layers, obs, act):
         x = torch.cat((obs, act), -1)
-        return forward(layers, torch.cat((x, x))).view(2, n, b)
+        return mlp(layers, torch.cat((x, x))).view(2, n, b)
 
     alpha = log_alpha.detach().exp()[:, None]
     with torch.no_grad():
-        nxt = squash(*forward(actor, batch.next_observations).chunk(2, -1), next_noise)
+        nxt = squash(*mlp(actor, batch.next_observations).chunk(2, -1), next_noise)
         q_next = q(agent.critic_target.views, batch.next_observations, nxt.action).amin(0)
         target = rewards + agent.config.gamma * (1 - batch.terminated) * (
             q_next - alpha * nxt.log_prob
@@ -53,7 +53,7 @@ def autograd_gradient(agent: SAC, batch, rewards, next_noise, noise) -> torch.Te
     critic_loss = 0.5 * (q(critic, batch.observations, batch.actions) - target).square().mean(
         -1
     ).sum(0)
-    pi = squash(*forward(actor, batch.observations).chunk(2, -1), noise)
+    pi = squash(*mlp(actor, batch.observations).chunk(2, -1), noise)
     actor_loss = (
         alpha * pi.log_prob - q(frozen_critic, batch.observations, pi.action).amin(0)
     ).mean(-1)
@@ -173,7 +173,7 @@ def test_a_learned_reward_labels_each_stored_transition_once_per_learn_call() ->
     # with rewards of 60 the critics' values are far above the environment's (negative) returns.
     batch = agent.buffer.sample(64, agent.torch_gens)
     x = torch.cat((batch.observations, batch.actions), -1)
-    assert forward(agent.critic.views, torch.cat((x, x))).mean() > 0
+    assert mlp(agent.critic.views, torch.cat((x, x))).mean() > 0
     # The next call's reward relabels everything stored, in one batch, before the first update.
     calls.clear()
     agent.learn(

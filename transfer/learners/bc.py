@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from rewards.nets import mlp
 from transfer.common.rollouts import Demonstrations
 from transfer.learners.base import (
     EXPERT_STREAM,
@@ -29,7 +30,6 @@ from transfer.learners.base import (
     run_iterations,
     save_learner,
 )
-from transfer.rl.networks import forward
 from transfer.rl.policy import Policy, log_prob
 from transfer.rl.sac import SAC
 
@@ -70,7 +70,7 @@ class BC:
 
     def nll(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """-log pi(a|s) per member: obs (N, B, obs_dim), actions (N, B, act_dim) -> (N,)."""
-        out = forward(self.agent.actor.layers(self.theta), obs)
+        out = mlp(self.agent.actor.layers(self.theta), obs)
         mean, raw_log_std = out.chunk(2, dim=-1)
         return -log_prob(mean, raw_log_std, actions).mean(-1)
 

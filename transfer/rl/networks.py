@@ -7,6 +7,8 @@ one flat (count, numel) view of a larger buffer, so one optimizer step moves eve
 Small SAC updates on a CPU are dominated by framework overhead, not arithmetic (see
 ``bench/sac.py``); computing gradients by hand (three products per layer) instead of through
 autograd removes most of it. ``tests/test_sac.py`` checks these gradients against autograd.
+Forward passes alone (acting, log-probabilities) use ``rewards.nets.mlp``, the one MLP
+evaluation shared with the reward networks.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from itertools import pairwise
 
 import torch
 
-Layers = list[tuple[torch.Tensor, torch.Tensor]]
+from rewards.nets import Layers, matmul
 
 
 @dataclass(frozen=True)
@@ -98,20 +100,3 @@ class FlatMLP:
             grads.append(matmul(x[:, param_rows].transpose(1, 2), g_rows).flatten(1))
             g = torch.ops.aten.threshold_backward(matmul(g, weight.transpose(1, 2)), x, 0.0)
         return grads[::-1], g
-
-
-def matmul(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    """Batched product (count, rows, k) @ (count, k, cols); a plain 2-D product when count is 1,
-    which runs faster than a batch of one."""
-    if x.shape[0] == w.shape[0] == 1:
-        return torch.mm(x[0], w[0]).unsqueeze(0)
-    return torch.bmm(x, w)
-
-
-def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
-    """Forward pass only, for acting: x (count, batch, in) -> (count, batch, out)."""
-    for i, (weight, bias) in enumerate(layers):
-        x = matmul(x, weight) + bias
-        if i < len(layers) - 1:
-            x = torch.relu(x)
-    return x

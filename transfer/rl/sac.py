@@ -44,9 +44,10 @@ from tqdm import tqdm
 
 import envs
 from rewards import storage
+from rewards.nets import matmul, mlp
 from transfer.rl import native
 from transfer.rl.buffers import Batch, ReplayBuffer
-from transfer.rl.networks import FlatMLP, MLPSpec, forward, matmul
+from transfer.rl.networks import FlatMLP, MLPSpec
 from transfer.rl.optim import FlatAdam
 from transfer.rl.policy import (
     LOG_STD_MAX,
@@ -207,7 +208,7 @@ class SAC:
         x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).view(
             self.n, 1, self.obs_dim
         )
-        mean, log_std = forward(self.actor.views, x).chunk(2, dim=-1)
+        mean, log_std = mlp(self.actor.views, x).chunk(2, dim=-1)
         if deterministic:
             return torch.tanh(mean).view(self.n, self.act_dim).cpu().numpy()
         std = torch.exp(LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1))
@@ -227,7 +228,7 @@ class SAC:
     def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """log pi_i(a|s) of every member's current actor: obs (N, B, obs_dim) and actions
         (N, B, act_dim) in [-1, 1] (as the buffer stores them) -> (N, B)."""
-        mean, raw_log_std = forward(self.actor.views, obs.to(self.device)).chunk(2, dim=-1)
+        mean, raw_log_std = mlp(self.actor.views, obs.to(self.device)).chunk(2, dim=-1)
         return log_prob(mean, raw_log_std, actions.to(self.device)).cpu()
 
     # ----------------------------------------------------------------------------- learning
