@@ -538,8 +538,8 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
         "transfer.irl",
         "--iterations",
         "2",
-        "--sac-steps",
-        "500",
+        "--set",
+        "learner.sac_steps=500",
         "--held-out-episodes",
         "1",
         "--eager",
@@ -555,6 +555,15 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     assert artifact.metadata["metrics"]["held_out_correlation"] == entry["held_out_correlation"]
     assert artifact.metadata["iteration"] == 2 and artifact.metadata["inputs"] == "state"
     assert artifact.metadata["config"]["demonstrations"]["episodes"] == 1
+    assert artifact.metadata["config"]["sac_steps"] == 500  # --set reached the learner
+    # every command takes settings the one way, and refuses what another option decides
+    for args, message in (
+        (("transfer.irl", "--set", "learner.iterations=3"), "set it with --iterations"),
+        (("transfer.expert", "--set", "sac.nope=1"), "no setting 'nope'"),
+    ):
+        refused = command(*args, "--out", str(tmp_path / "refused"), env=registry_env)
+        assert refused.returncode == 2 and message in refused.stderr, refused.stderr
+        assert refused.stderr.count("\n") == 1
     # A resumed run keeps its expert dataset: asking for another one is refused.
     again = command(
         "transfer.irl", "--demo-episodes", "3", "--out", str(tmp_path / "irl"), env=registry_env

@@ -35,6 +35,38 @@ def env_name(value: str) -> str:
     return value
 
 
+def add_set_option(parser: argparse.ArgumentParser, example: str) -> None:
+    """``--set KEY=VALUE``: the one way every command overrides a setting of its configuration
+    (dotted paths into nested config dataclasses, values parsed as JSON when they are JSON)."""
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override any setting, e.g. {example}",
+    )
+
+
+def apply_settings(config, items: list[str], refused: dict[str, str] | None = None) -> set[str]:
+    """Apply ``--set`` items to the config dataclass ``config``; a key in ``refused`` is a
+    one-line error, ``refused[key]`` saying what sets it instead. Returns the keys set."""
+    from transfer.experiments.config import ConfigError, apply_override
+
+    keys = set()
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set {item}: use KEY=VALUE")
+        if key in (refused or {}):
+            raise UsageError(f"--set {key}: {refused[key]}")
+        try:
+            apply_override(config, key, value)
+        except ConfigError as error:
+            raise UsageError(str(error)) from None
+        keys.add(key)
+    return keys
+
+
 def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
     """Parse, call ``main(args)``, and turn ``UsageError`` and the library's errors
     (``TransferError``) into a one-line exit 2."""

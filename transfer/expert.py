@@ -15,7 +15,7 @@ import platform
 import shlex
 import sys
 import time
-from dataclasses import fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ import torch
 import envs
 from rewards import storage
 from transfer import __version__
-from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import collect, evaluate
@@ -66,17 +66,16 @@ def build_parser() -> ArgumentParser:
         help="torch ops instead of the compiled update (SACConfig.compile)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    numeric = {"int": int, "float": float}
-    for f in fields(SACConfig):
-        if f.type in numeric:
-            parser.add_argument(
-                f"--sac.{f.name}",
-                dest=f"sac_{f.name}",
-                type=numeric[f.type],
-                default=f.default,
-                help=f"SAC {f.name}",
-            )
+    add_set_option(parser, "sac.batch_size=128, sac.learn_alpha=false (transfer.rl.sac.SACConfig)")
     return parser
+
+
+@dataclass
+class Settings:
+    """What ``--set`` reaches in this command (keys ``sac.*``)."""
+
+    sac: SACConfig = field(default_factory=SACConfig)
+    """the expert's SAC"""
 
 
 def main(args) -> int:
@@ -84,14 +83,10 @@ def main(args) -> int:
         raise UsageError("--steps and --eval-every must be positive")
     torch.set_num_threads(args.threads)
     out: Path = args.out
-    config = SACConfig(
-        **{
-            f.name: getattr(args, f"sac_{f.name}")
-            for f in fields(SACConfig)
-            if hasattr(args, f"sac_{f.name}")
-        },
-        compile=not args.eager,
-    )
+    settings = Settings()
+    apply_settings(settings, args.set, {"sac.compile": "set it with --eager"})
+    config = settings.sac
+    config.compile = not args.eager
     latest = latest_checkpoint(out / "checkpoints")
     if latest is not None:
         agent = SAC.load(latest / "sac")

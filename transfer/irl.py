@@ -15,6 +15,7 @@ import platform
 import shlex
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,7 @@ import torch
 from rewards import storage
 from rewards.registry import Registry
 from transfer.analysis.agreement import score, step_correlation
-from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import Demonstrations
@@ -31,6 +32,14 @@ from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
 from transfer.learners import METHODS, RewardLearner
 from transfer.learners.base import LearnerConfig
+
+
+@dataclass
+class Settings:
+    """What ``--set`` reaches in this command (keys ``learner.*``, as in the pipelines)."""
+
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """the reward learner's settings"""
 
 
 def build_parser() -> ArgumentParser:
@@ -59,10 +68,6 @@ def build_parser() -> ArgumentParser:
         help="seeds, trained together as one population",
     )
     parser.add_argument("--iterations", type=int, default=40, help="iterations (reward updates)")
-    parser.add_argument("--sac-steps", type=int, default=2_500, help="SAC env steps per iteration")
-    parser.add_argument(
-        "--inputs", choices=["state", "state_action"], default="state", help="r(s) or r(s, a)"
-    )
     parser.add_argument(
         "--method",
         choices=[m for m in METHODS if METHODS[m].learns_reward],
@@ -75,6 +80,11 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument(
         "--out", type=Path, required=True, help="output folder (resumed if it holds a checkpoint)"
+    )
+    add_set_option(
+        parser,
+        "learner.sac_steps=500, learner.reward_inputs=state_action, learner.obs_indices=torso "
+        "(the learner's settings: transfer.learners.base.LearnerConfig)",
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument(
@@ -119,12 +129,14 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
-        config = LearnerConfig(
-            iterations=args.iterations,
-            sac_steps=args.sac_steps,
-            reward_inputs=args.inputs,
-            agent_episodes=max(1, min(5, args.sac_steps // 500)),
+        settings = Settings()
+        chosen = apply_settings(
+            settings, args.set, {"learner.iterations": "set it with --iterations"}
         )
+        config = settings.learner
+        config.iterations = args.iterations
+        if "learner.agent_episodes" not in chosen:  # at most the episodes one SAC phase holds
+            config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // 500))
         config.sac.compile = not args.eager
         try:
             learner = METHODS[args.method](args.env, demos, args.seeds, config)

@@ -8,15 +8,13 @@ from pathlib import Path
 import envs
 from rewards import storage
 from rewards.registry import Registry, RegistryError
-from transfer.cli import ArgumentParser, UsageError, env_name
+from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name
 from transfer.experiments.config import (
     BUDGETS,
     DEFAULT_DEMOS,
     SCHEDULED,
     TUNING_SEEDS,
-    ConfigError,
     PipelineConfig,
-    apply_override,
     config_from_json,
     default_config,
 )
@@ -80,13 +78,7 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         default="ml_irl",
         help="the learner (bc: data transfer only)",
     )
-    parser.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override any setting, e.g. learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10",
-    )
+    add_set_option(parser, "learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -129,16 +121,11 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         threads=args.threads,
         method=args.method,
     )
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise UsageError(f"--set {item}: use KEY=VALUE")
-        if key in SCHEDULED:
-            raise UsageError(f"--set {key}: the schedule decides it; set {SCHEDULED[key]}")
-        try:
-            apply_override(config, key, value)
-        except ConfigError as error:
-            raise UsageError(str(error)) from None
+    apply_settings(
+        config,
+        args.set,
+        {key: f"the schedule decides it; set {path}" for key, path in SCHEDULED.items()},
+    )
     config.learner.iterations = config.schedule.irl_iterations
     config.learner.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
