@@ -111,6 +111,7 @@ def pipeline(members: int) -> dict[str, float]:
     second and third iterations of ``MLIRL.step`` (SAC phase, reward gradient, metrics), plus
     one evaluation (5 episodes per member and policy mode) and one checkpoint with its replay
     buffer, each amortized over the 10 iterations between two of them."""
+    from transfer.common.rollouts import EVAL_SEED
     from transfer.experiments.config import BUDGETS, DEFAULT_DEMOS
     from transfer.experiments.folders import load_demos
     from transfer.experiments.stages import evaluate_members
@@ -124,7 +125,7 @@ def pipeline(members: int) -> dict[str, float]:
     learner.step()
     iterations = time.perf_counter() - start
     start = time.perf_counter()
-    evaluate_members(learner.agent, "disabled_ant", budget.curve_episodes, seed=1_000_000)
+    evaluate_members(learner.agent, "disabled_ant", budget.curve_episodes, seed=EVAL_SEED)
     evaluation = time.perf_counter() - start
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()

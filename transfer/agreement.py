@@ -13,6 +13,7 @@ import torch
 from rewards import storage
 from transfer.analysis.agreement import AgreementError, markdown, run_agreement
 from transfer.cli import ArgumentParser, UsageError, run
+from transfer.common.rollouts import AGREEMENT_SEED
 
 
 def build_parser() -> ArgumentParser:
@@ -26,7 +27,7 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--episodes", type=int, default=5, help="episodes per policy")
     parser.add_argument(
-        "--seed", type=int, default=3_000_000, help="episode k is reset with SEED + k"
+        "--seed", type=int, default=AGREEMENT_SEED, help="episode k is reset with SEED + k"
     )
     parser.add_argument("--threads", type=int, default=None, help="torch threads (None: the run's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

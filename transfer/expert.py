@@ -27,7 +27,13 @@ from transfer import __version__
 from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
-from transfer.common.rollouts import collect, evaluate
+from transfer.common.rollouts import (
+    EXPERT_CURVE_SEED,
+    EXPERT_DEMO_SEED,
+    EXPERT_FINAL_SEED,
+    collect,
+    evaluate,
+)
 from transfer.rl.sac import SAC, SACConfig
 
 
@@ -104,7 +110,9 @@ def main(args) -> int:
         agent.learn(
             min(args.eval_every, args.steps - agent.steps), log=log, progress=not args.no_progress
         )
-        returns = evaluate(agent.policy(0), args.env, args.eval_episodes, seed=10_000 + agent.steps)
+        returns = evaluate(
+            agent.policy(0), args.env, args.eval_episodes, seed=EXPERT_CURVE_SEED + agent.steps
+        )
         progress["curve"].append(
             {
                 "step": agent.steps,
@@ -138,18 +146,18 @@ def main(args) -> int:
     }
     policy.save(out / "policy", extra=meta)
     rng = np.random.default_rng(args.seed)
-    deterministic = evaluate(policy, args.env, args.final_episodes, seed=20_000)
+    deterministic = evaluate(policy, args.env, args.final_episodes, seed=EXPERT_FINAL_SEED)
     stochastic = evaluate(
         lambda o: policy(o, deterministic=False, rng=rng),
         args.env,
         args.final_episodes,
-        seed=20_000,
+        seed=EXPERT_FINAL_SEED,
     )
     demos = collect(
         policy,
         args.env,
         args.demo_episodes,
-        seed=30_000,
+        seed=EXPERT_DEMO_SEED,
         meta={"policy": "policy.safetensors", "deterministic": True},
     )
     demos_sha = demos.save(out / "demos.safetensors")

@@ -30,7 +30,7 @@ from rewards import storage
 from transfer.analysis.agreement import run_rewards, stage_policies
 from transfer.analysis.attribution import GROUPS, Attribution, attribute, markdown, per_state
 from transfer.cli import ArgumentParser, UsageError, run
-from transfer.common.rollouts import Demonstrations, rollout
+from transfer.common.rollouts import INSPECT_SEED, Demonstrations, rollout
 from transfer.methods import stage_label
 
 
@@ -160,7 +160,7 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--episodes", type=int, default=2, help="episodes per policy")
     parser.add_argument(
-        "--seed", type=int, default=4_000_000, help="episode k is reset with SEED + k"
+        "--seed", type=int, default=INSPECT_SEED, help="episode k is reset with SEED + k"
     )
     parser.add_argument(
         "--rrd",

@@ -27,7 +27,7 @@ from transfer.analysis.agreement import score, step_correlation
 from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
-from transfer.common.rollouts import Demonstrations
+from transfer.common.rollouts import HELD_OUT_SEED, Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
 from transfer.learners import METHODS, RewardLearner
@@ -162,7 +162,7 @@ def main(args) -> int:
             [learner.reward_net(member)],
             args.env,
             episodes=args.held_out_episodes,
-            seed=5_000_000,
+            seed=HELD_OUT_SEED,
         )
         held_out = {
             "correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),

@@ -18,6 +18,26 @@ PolicyFn = Callable[[np.ndarray], np.ndarray]
 
 DEMO_FIELDS = ("observations", "actions", "rewards", "next_observations")
 
+# First reset seeds of each kind of episode (episode k is reset with SEED + k): fixed, apart
+# from one another and from the seeds that training draws, so that every method and run is read
+# out on the same starts and no read-out reuses another's episodes.
+EXPERT_CURVE_SEED = 10_000
+"""``transfer.expert``'s learning curve (plus the step it is measured at)"""
+EXPERT_FINAL_SEED = 20_000
+"""``transfer.expert``'s final evaluation"""
+EXPERT_DEMO_SEED = 30_000
+"""``transfer.expert``'s demonstrations"""
+EVAL_SEED = 1_000_000
+"""the pipelines' evaluations (learning curves and final returns)"""
+RECORD_SEED = 2_000_000
+"""the pipelines' recorded agent episodes"""
+AGREEMENT_SEED = 3_000_000
+"""``transfer.agreement``'s scoring episodes"""
+INSPECT_SEED = 4_000_000
+"""``transfer.inspect``'s episodes"""
+HELD_OUT_SEED = 5_000_000
+"""``transfer.irl``'s held-out agent episodes"""
+
 
 @dataclass(frozen=True)
 class Demonstrations:

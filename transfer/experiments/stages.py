@@ -29,7 +29,7 @@ from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
 from transfer.analysis.agreement import save_policies
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
-from transfer.common.rollouts import Demonstrations, evaluate
+from transfer.common.rollouts import EVAL_SEED, RECORD_SEED, Demonstrations, evaluate
 from transfer.experiments.config import ExperimentError
 from transfer.experiments.folders import Run
 from transfer.learners import METHODS, Learner
@@ -45,10 +45,6 @@ from transfer.recording.heatmaps import (
 )
 from transfer.recording.mcap_files import TrajectoryWriter
 from transfer.rl.sac import SAC
-
-#: First episode seeds of the evaluations and of the recorded agent episodes: fixed, the same
-#: for every method and run, so that read-outs compare policies on the same starts.
-EVAL_SEED, RECORD_SEED = 1_000_000, 2_000_000
 
 
 def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
