@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 import torch
 
+from rewards.nets import mlp
 from rewards.registry import Registry
 from transfer.common.rollouts import Demonstrations, collect
-from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL
+from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL, IQLearn
 from transfer.learners.base import LearnerConfig, Samples
 from transfer.learners.gail import logistic_loss
-from transfer.rl.sac import SACConfig
+from transfer.rl.sac import SAC, SACConfig
 
 ENV = "Pendulum-v1"
 
@@ -227,3 +228,67 @@ def test_every_method_is_named_once_for_the_command_line_and_the_reports() -> No
 
     assert set(METHODS) == set(METHOD_LABELS)
     assert {name for name, cls in METHODS.items() if not cls.learns_reward} == POLICY_ONLY
+
+
+def test_a_replacement_critic_loss_moves_the_critics_alone_by_its_own_gradient() -> None:
+    agent = SAC(ENV, [0, 1], SACConfig(learning_starts=10**9, batch_size=64, hidden=(32, 32)))
+    agent.learn(300)  # warm-up only: no update yet, Adam's moments at zero
+    actor, critic = agent.actor.flat.clone(), agent.critic.flat.clone()
+    batch = agent.buffer.rows(0, 300)
+
+    def q_mean() -> torch.Tensor:
+        x = torch.cat((batch.observations, batch.actions), -1)
+        return mlp(agent.critic.views, torch.cat((x, x))).mean((1, 2))
+
+    # a zero loss (Adam's moments still at zero) leaves the critics where they were
+    agent.update(critic_loss=lambda view, b: 0.0 * view.value(b.observations).sum(-1))
+    assert torch.equal(agent.critic.flat, critic)
+    assert not torch.equal(agent.actor.flat, actor)  # while the actor takes SAC's own step
+    before = q_mean()
+    agent.update(critic_loss=lambda view, b: view.q(b.observations, b.actions).mean((0, 2)))
+    assert (q_mean() < before).all()  # descending mean Q lowers every twin critic's Q
+
+
+def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(demos) -> None:
+    learner = IQLearn(ENV, demos, [0], config(sac_steps=600))
+    expert_obs = torch.from_numpy(demos.observations.reshape(1, -1, 3))
+    expert_act = torch.from_numpy(learner.agent.unit_actions(demos.actions.reshape(1, -1, 1)))
+
+    def preference() -> float:
+        """mean over expert states of Q(s, expert action) - Q(s, the opposite action)."""
+        with torch.no_grad():
+            q = [
+                mlp(
+                    learner.agent.critic.views,
+                    torch.cat((torch.cat((expert_obs, a), -1),) * 2),
+                ).mean()
+                for a in (expert_act, -expert_act)
+            ]
+        return float(q[0] - q[1])
+
+    before = preference()
+    learner.step()
+    learner.step()
+    assert preference() > before + 0.5
+    # the reward step distils Q - gamma V' into r(s): after fitting, it tracks its targets
+    obs = torch.from_numpy(demos.observations[None])  # (1, 2, T, 3)
+    act = torch.from_numpy(learner.agent.unit_actions(demos.actions[None]))
+    targets = learner._implied_rewards(obs, act).flatten()
+    for _ in range(1000):
+        loss, _ = learner.loss(
+            Samples(
+                obs,
+                act,
+                torch.zeros(obs.shape[:-1]),
+                obs,
+                act,
+                learner.reward(obs),
+                learner.reward(obs),
+            )
+        )
+        learner.optimizer.zero_grad()
+        loss.sum().backward()
+        learner.optimizer.step()
+    with torch.no_grad():
+        fitted = learner.reward(obs)[:, :, :-1].flatten()
+    assert np.corrcoef(fitted.numpy(), targets.numpy())[0, 1] > 0.8

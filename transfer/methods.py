@@ -1,7 +1,14 @@
 """The methods' names (``--method``) and how reports label them; the classes are in
 ``transfer.learners.METHODS`` (kept apart so that reports need not import the learners)."""
 
-METHOD_LABELS = {"ml_irl": "ML-IRL", "f_irl": "f-IRL", "airl": "AIRL", "gail": "GAIL", "bc": "BC"}
+METHOD_LABELS = {
+    "ml_irl": "ML-IRL",
+    "f_irl": "f-IRL",
+    "airl": "AIRL",
+    "iq_learn": "IQ-Learn",
+    "gail": "GAIL",
+    "bc": "BC",
+}
 #: Methods that learn a policy only: data transfer, no reward to export.
 POLICY_ONLY = {"bc"}
 

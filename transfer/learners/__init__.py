@@ -9,9 +9,10 @@ from transfer.learners.base import Learner, LearnerConfig, RewardLearner
 from transfer.learners.bc import BC
 from transfer.learners.f_irl import FIRL
 from transfer.learners.gail import GAIL
+from transfer.learners.iq_learn import IQLearn
 from transfer.learners.ml_irl import MLIRL
 
-METHODS: dict[str, type] = {cls.method: cls for cls in (MLIRL, FIRL, AIRL, GAIL, BC)}
+METHODS: dict[str, type] = {cls.method: cls for cls in (MLIRL, FIRL, AIRL, IQLearn, GAIL, BC)}
 
 __all__ = [
     "AIRL",
@@ -20,6 +21,7 @@ __all__ = [
     "GAIL",
     "METHODS",
     "MLIRL",
+    "IQLearn",
     "Learner",
     "LearnerConfig",
     "RewardLearner",

@@ -97,6 +97,8 @@ class LearnerConfig:
     """f-IRL: the f-divergence between state marginals, 'fkl' (the paper's row), 'rkl' or 'js'"""
     shaping_gamma: float = 0.99
     """AIRL: gamma of the shaping term gamma h(s') - h(s)"""
+    chi2_alpha: float = 0.5
+    """IQ-Learn: alpha of the chi^2 regularizer 1/(4 alpha) E[(Q(s, a) - gamma V(s'))^2]"""
     bc_steps: int = 100
     """BC: Adam steps per iteration"""
     bc_batch_size: int = 256
@@ -292,6 +294,10 @@ class RewardLearner:
         """Learned rewards of every member: obs (N, ..., obs_dim) -> (N, ...)."""
         return self.net(obs, actions)
 
+    def sac_phase(self) -> None:
+        """The policy update of one iteration: ``sac_steps`` SAC steps on ``sac_reward``."""
+        self.agent.learn(self.config.sac_steps, reward_fn=self.relabel)
+
     def relabel(self, batch: Batch) -> torch.Tensor:
         """SAC's reward_fn."""
         with torch.no_grad():
@@ -377,7 +383,7 @@ class RewardLearner:
         """One iteration for every member; returns its metrics."""
         cfg = self.config
         started = time.perf_counter()
-        self.agent.learn(cfg.sac_steps, reward_fn=self.relabel)
+        self.sac_phase()
         sac_time = time.perf_counter() - started
         trajectories = (
             self._fresh_trajectories()
