@@ -2,9 +2,10 @@
 
 ``python -m transfer.irl --env custom_ant --iterations 40 --out DIR`` runs the method on the
 demonstrations (the shipped Custom-Ant expert by default), exports each seed's reward to the
-registry, and measures how well it agrees with the true reward on held-out states: fresh
-rollouts of the final agent policy, never used for training (Pearson correlation of learned and
-true per-step reward). Writes ``DIR/result.json`` and ``DIR/metrics.jsonl``; resumes from
+registry, and measures it on held-out episodes of the final agent policy (deterministic, never
+used for training): the Pearson correlation of learned and true per-step reward, and the
+policy's true return as a fraction of the expert's (the demonstrations' mean return; Table 1's
+measure). Writes ``DIR/result.json`` and ``DIR/metrics.jsonl``; resumes from
 ``DIR`` when it holds a checkpoint.
 """
 
@@ -76,7 +77,10 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--name", default=None, help="registry name (default: METHOD-ENV-seedS)")
     parser.add_argument(
-        "--held-out-episodes", type=int, default=5, help="fresh agent episodes for the correlation"
+        "--held-out-episodes",
+        type=int,
+        default=5,
+        help="fresh agent episodes for the correlation and the return",
     )
     parser.add_argument(
         "--out", type=Path, required=True, help="output folder (resumed if it holds a checkpoint)"
@@ -156,6 +160,7 @@ def main(args) -> int:
         on_iteration=after,
     )
     registry, results = Registry(), []
+    expert_return = float(demos.rewards.sum(-1).mean())  # the dataset's, per episode
     for member, seed in enumerate(learner.agent.seeds):
         scores = score(
             learner.agent.policy(member),
@@ -167,6 +172,7 @@ def main(args) -> int:
         held_out = {
             "correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
             "states": len(scores.true_rewards),
+            "return": float(scores.true_rewards.sum() / args.held_out_episodes),
         }
         name = args.name or f"{args.method}-{learner.agent.env_id.split('/')[-1]}-seed{seed}"
         artifact = learner.export(
@@ -178,11 +184,14 @@ def main(args) -> int:
                 "reward": artifact.ref,
                 "held_out_correlation": held_out["correlation"],
                 "held_out_states": held_out["states"],
+                "held_out_return": held_out["return"],
+                "fraction_of_expert": held_out["return"] / expert_return,
             }
         )
         print(
             f"seed {seed}: {artifact.ref}, correlation with the true reward on {held_out['states']} held-out "
-            f"agent states: {held_out['correlation']:.3f}"
+            f"agent states: {held_out['correlation']:.3f}; return {held_out['return']:.1f}, "
+            f"{held_out['return'] / expert_return:.2f} of the expert's {expert_return:.1f}"
         )
     storage.atomic_write_json(
         out / "result.json",
@@ -195,6 +204,8 @@ def main(args) -> int:
             "mean_held_out_correlation": float(
                 np.mean([r["held_out_correlation"] for r in results])
             ),
+            "expert_return": expert_return,
+            "mean_fraction_of_expert": float(np.mean([r["fraction_of_expert"] for r in results])),
             "wall_time_s_this_process": round(time.time() - started, 1),
             "date": time.strftime("%Y-%m-%d"),
             "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {args.threads} thread(s)",
