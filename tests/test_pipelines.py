@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import importlib
+import io
 import json
 import os
 import shutil
@@ -515,20 +518,35 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 
 
 def test_help_explains_the_commands() -> None:
+    """Every command's --help names its options (in-process: each module's own parser)."""
     for module, option in (
         ("transfer.reward", "--seeds"),
         ("transfer.data", "--seeds"),
         ("transfer.expert", "--steps"),
+        ("transfer.irl", "--set"),
         ("transfer.agreement", "--episodes"),
         ("transfer.table", "--out"),
         ("transfer.inspect", "--episodes"),
         ("transfer.record", "--reward"),
+        ("transfer.view", "--compare"),
+        ("transfer.heatmap", "--features"),
         ("transfer.sweep", "status"),
     ):
-        result = subprocess.run(
-            [sys.executable, "-m", module, "--help"], capture_output=True, text=True, cwd=ROOT
-        )
-        assert result.returncode == 0 and option in result.stdout, (module, result.stdout)
+        parser = importlib.import_module(module).build_parser()
+        with (
+            pytest.raises(SystemExit) as exit_info,
+            contextlib.redirect_stdout(io.StringIO()) as out,
+        ):
+            parser.parse_args(["--help"])
+        assert exit_info.value.code == 0 and option in out.getvalue(), (module, out.getvalue())
+    # and as a user runs it
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.reward", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0 and "--budget" in result.stdout
 
 
 def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
@@ -551,6 +569,10 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     summary = json.loads((tmp_path / "irl" / "result.json").read_text())
     (entry,) = summary["results"]
     assert entry["held_out_states"] == 500 and -1 <= entry["held_out_correlation"] <= 1
+    assert entry["fraction_of_expert"] == pytest.approx(
+        entry["held_out_return"] / summary["expert_return"]
+    )
+    assert summary["expert_return"] > 800  # the shipped Custom-Ant expert's demonstration
     artifact = Registry().load(entry["reward"])
     assert artifact.metadata["metrics"]["held_out_correlation"] == entry["held_out_correlation"]
     assert artifact.metadata["iteration"] == 2 and artifact.metadata["inputs"] == "state"
