@@ -27,7 +27,6 @@ stays the reference (tests hold the two together) and the path for other devices
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
 import warnings
@@ -45,7 +44,6 @@ from tqdm import tqdm
 import envs
 from rewards import storage
 from rewards.nets import matmul, mlp
-from transfer.rl import native
 from transfer.rl.buffers import Batch, ReplayBuffer
 from transfer.rl.networks import FlatMLP, MLPSpec
 from transfer.rl.optim import FlatAdam
@@ -57,6 +55,7 @@ from transfer.rl.policy import (
     log_prob,
     squash,
 )
+from transfer.rl.sac_kernel import NativeUpdate
 
 RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
@@ -132,8 +131,8 @@ class SACConfig:
     """treat denormal floats as zero on the CPU, for the whole process: second moments of
     units that stopped learning decay into denormals, and each Adam step then gets 3x slower"""
     compile: bool = True
-    """compile the gradient computation: on a CPU the C++ kernel ``transfer/sac_native.cpp``
-    (built with g++ on first use, 2 s, then cached), on a GPU torch.compile (5-30 s on the first
+    """compile the gradient computation: on a CPU the C++ kernel ``sac_native.cpp`` (bound by
+    ``transfer.rl.sac_kernel``; built with g++ on first use, 2 s, then cached), on a GPU torch.compile (5-30 s on the first
     update); falls back to eager torch ops if that fails. Turn it off for short runs such as tests"""
 
 
@@ -346,94 +345,14 @@ class SAC:
     ) -> dict[str, torch.Tensor]:
         """``_torch_step`` by the C++ kernel, which gathers the minibatch itself; built on first
         use, and replaced by the eager torch version if it cannot be (e.g. no compiler)."""
-        if not hasattr(self, "_native_call"):
+        if not hasattr(self, "_native_update"):
             try:
-                self._native_call = self._bind_native_kernel()
+                self._native_update = NativeUpdate(self)
             except RuntimeError as error:
                 warnings.warn(f"{error}; SAC continues without the C++ kernel", stacklevel=2)
                 self._step, self._compute = self._torch_step, self.compute_gradients
                 return self._step(index, batch, rewards, noise)
-        kernel, dims, reals, arrays = self._native_call
-        rewards = None if rewards is None else rewards.contiguous()
-        self._check_kernel_inputs(index, rewards, noise)
-        metrics = torch.empty(5, self.n)
-        arrays[0], arrays[6] = index.data_ptr(), None if rewards is None else rewards.data_ptr()
-        arrays[7], arrays[11] = noise.data_ptr(), metrics.data_ptr()
-        dims[5] = torch.get_num_threads()
-        kernel(dims.ctypes.data, reals.ctypes.data, arrays)
-        names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy")
-        return dict(zip(names, metrics, strict=True))
-
-    def _check_kernel_inputs(
-        self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor
-    ) -> None:
-        """The kernel trusts its pointers: refuse what it would read out of bounds or misread."""
-        n, batch = self.n, self.config.batch_size
-        expected = (
-            (index, torch.int64, (n, batch), "index"),
-            (noise, torch.float32, (2, n, batch, self.act_dim), "noise"),
-        )
-        if rewards is not None:
-            expected += ((rewards, torch.float32, (n, batch), "rewards"),)
-        for tensor, dtype, shape, name in expected:
-            if (
-                tensor.dtype != dtype
-                or tuple(tensor.shape) != shape
-                or not tensor.is_contiguous()
-                or tensor.is_cuda
-            ):
-                raise ValueError(
-                    f"SAC kernel: {name} must be a contiguous CPU {dtype} tensor of shape {shape}, "
-                    f"got {tensor.dtype} {tuple(tensor.shape)}"
-                )
-        if int(index.min()) < 0 or int(index.max()) >= self.buffer.size:
-            raise ValueError(
-                f"SAC kernel: minibatch slots outside the {self.buffer.size} stored transitions"
-            )
-
-    def _bind_native_kernel(self) -> tuple[Callable, np.ndarray, np.ndarray, ctypes.Array]:
-        """Load the kernel and fill in its arguments that stay put between updates (sizes,
-        settings, and the buffers, parameters and optimizer state it reads and writes)."""
-        kernel = native.load(Path(__file__).with_name("sac_native.cpp")).sac_update
-        kernel.argtypes, kernel.restype = [ctypes.c_void_p] * 3, None
-        cfg, buf, opt = self.config, self.buffer, self.optimizer
-        dims = np.array(
-            [
-                self.n,
-                cfg.batch_size,
-                self.obs_dim,
-                self.act_dim,
-                buf.capacity,
-                0,
-                len(cfg.hidden),
-                *cfg.hidden,
-            ],
-            np.int64,
-        )
-        # The optimizer's segments are [actors | critics | log_alpha], as the kernel's.
-        reals = np.array(
-            [
-                cfg.gamma,
-                self.target_entropy,
-                LOG_STD_MIN,
-                LOG_STD_MAX,
-                *(lr for _, lr in opt.segments),
-                *opt.betas,
-                opt.eps,
-                cfg.tau,
-            ]
-        )
-        arrays = (ctypes.c_void_p * 15)()
-        for i, table in enumerate(
-            (buf.observations, buf.actions, buf.rewards, buf.next_observations, buf.terminated),
-            start=1,
-        ):
-            arrays[i] = table.ctypes.data
-        arrays[8], arrays[9] = self.params.data_ptr(), self.critic_target.flat.data_ptr()
-        arrays[10] = self.grad.data_ptr()
-        for i, tensor in enumerate((opt.exp_avg, opt.exp_avg_sq, opt.step_count), start=12):
-            arrays[i] = tensor.data_ptr()
-        return kernel, dims, reals, arrays
+        return self._native_update(index, rewards, noise)
 
     def _compiled_gradients(self, *args: torch.Tensor) -> dict[str, torch.Tensor]:
         """``compute_gradients`` through torch.compile (fused elementwise kernels); compiled on
