@@ -21,6 +21,7 @@ import torch
 from envs.ant import TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
+from transfer.cli import run
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.recording.mcap_files import read_demonstrations
 
@@ -456,7 +457,21 @@ def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
     assert json.loads((run_dir / "config.json").read_text())["reward"] == ["ant_reward@2"]
 
 
-def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
+def in_process(module: str, *args: str) -> tuple[int, str]:
+    """A command's exit code and stderr, run in this process through ``transfer.cli.run`` as
+    ``python -m module`` runs it (a fraction of a second instead of a fresh interpreter)."""
+    commands = importlib.import_module(module)
+    stderr = io.StringIO()
+    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = run(commands.main, commands.build_parser(), ["--no-progress", *args])
+        except SystemExit as error:  # argparse's own errors
+            code = error.code
+    return code, stderr.getvalue()
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> None:
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
     cases = [
         (
             ("transfer.data", "--src", "custom_ant", "--dst", "custom_ant"),
@@ -510,11 +525,15 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("transfer.agreement", str(unfinished)), "no policies to score"),
     ]
     for args, message in cases:
-        result = command(*args, env=registry_env)
-        assert result.returncode == 2, (args, result.stderr)
-        assert message in result.stderr, (args, result.stderr)
-        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr, result.stderr
+        code, stderr = in_process(*args)
+        assert code == 2, (args, stderr)
+        assert message in stderr, (args, stderr)
+        assert stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
     assert not (tmp_path / "y").exists()
+    # and as a user runs it: a fresh interpreter, the same one line
+    result = command(*cases[1][0], env=registry_env)
+    assert result.returncode == 2 and cases[1][1] in result.stderr
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
 
 
 def test_help_explains_the_commands() -> None:
