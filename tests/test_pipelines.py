@@ -523,13 +523,18 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.agreement", str(tmp_path)), "not a run folder"),
         (("transfer.agreement", str(tmp_path / "exists")), "not a transfer run folder"),
         (("transfer.agreement", str(unfinished)), "no policies to score"),
+        (
+            ("transfer.reward", "--set", "method=nope", "--out", str(tmp_path / "m")),
+            "one of ml_irl",
+        ),
+        (("transfer.reward", "--method", "bc", "--out", str(tmp_path / "m")), "learns no reward"),
     ]
     for args, message in cases:
         code, stderr = in_process(*args)
         assert code == 2, (args, stderr)
         assert message in stderr, (args, stderr)
         assert stderr.count("\n") == 1 and "Traceback" not in stderr, stderr
-    assert not (tmp_path / "y").exists()
+    assert not (tmp_path / "y").exists() and not (tmp_path / "m").exists()  # refused before writing
     # and as a user runs it: a fresh interpreter, the same one line
     result = command(*cases[1][0], env=registry_env)
     assert result.returncode == 2 and cases[1][1] in result.stderr

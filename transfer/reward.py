@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import sys
 
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, run
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
@@ -31,7 +31,7 @@ from transfer.experiments.stages import (
     load_rewards,
     train_and_evaluate,
 )
-from transfer.methods import METHOD_LABELS, POLICY_ONLY, readouts
+from transfer.methods import METHOD_LABELS, readouts
 
 
 def build_parser() -> ArgumentParser:
@@ -59,10 +59,6 @@ def main(args) -> int:
             args.reward, args.dst
         )  # refuse an unusable reward before creating the run folder
     config, run_dir = resolve(args, "reward_transfer")
-    if config.method in POLICY_ONLY and not config.reward:
-        raise UsageError(
-            f"--method {config.method} learns no reward: it runs in data transfer only"
-        )
     torch.set_num_threads(config.threads)
     pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)
     pipeline.say(

@@ -19,7 +19,7 @@ from transfer.experiments.config import (
     default_config,
 )
 from transfer.experiments.folders import load_demos
-from transfer.methods import METHOD_LABELS
+from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
 
 def add_common_arguments(parser: ArgumentParser) -> None:
@@ -126,6 +126,12 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         args.set,
         {key: f"the schedule decides it; set {path}" for key, path in SCHEDULED.items()},
     )
+    if config.method not in METHOD_LABELS:
+        raise UsageError(f"method {config.method!r}: one of {', '.join(METHOD_LABELS)}")
+    if kind == "reward_transfer" and config.method in POLICY_ONLY and not config.reward:
+        raise UsageError(
+            f"--method {config.method} learns no reward: it runs in data transfer only"
+        )
     config.learner.iterations = config.schedule.irl_iterations
     config.learner.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
