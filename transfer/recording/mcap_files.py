@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -52,13 +53,10 @@ def _mujoco(env: gym.Env) -> tuple[mujoco.MjModel, mujoco.MjData] | None:
 class TrajectoryWriter:
     """Record rollouts of one environment to an MCAP file; always closes the file (use ``with``).
 
-    ``start_time_ns``: the wall-clock time of the first message (default: now); later messages
-    follow at the environment's simulated time step.
-    """
+    The first message is stamped with the wall-clock time the file was opened; later ones follow
+    at the environment's simulated time step."""
 
-    def __init__(
-        self, path: Path, env_id: str, start_time_ns: int | None = None, **metadata: Any
-    ) -> None:
+    def __init__(self, path: Path, env_id: str, **metadata: Any) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = self.path.open("wb")
@@ -70,13 +68,15 @@ class TrajectoryWriter:
         self._schemas: dict[str, int] = {}
         self._robot_written = False
         self._scratch: mujoco.MjData | None = None
-        self._time_ns = time.time_ns() if start_time_ns is None else start_time_ns
+        self._time_ns = time.time_ns()
+        self._joints: tuple[list[int], list[str], dict[int, int]] | None = None
         self.steps = 0
 
-    def _channel(self, topic: str, schema: str, encoding: str, data: bytes) -> int:
+    def _channel(self, topic: str, schema: str, encoding: str, data: Callable[[], bytes]) -> int:
+        """The topic's channel, registered (with its schema, ``data()``) on first use."""
         if topic not in self._channels:
             if schema not in self._schemas:
-                self._schemas[schema] = self._writer.register_schema(schema, encoding, data)
+                self._schemas[schema] = self._writer.register_schema(schema, encoding, data())
             message_encoding = (
                 MessageEncoding.Protobuf
                 if encoding == SchemaEncoding.Protobuf
@@ -88,19 +88,18 @@ class TrajectoryWriter:
         return self._channels[topic]
 
     def _protobuf(self, topic: str, message: Message, sequence: int = 0) -> None:
-        descriptor = message.DESCRIPTOR
         channel = self._channel(
             topic,
-            descriptor.full_name,
+            message.DESCRIPTOR.full_name,
             SchemaEncoding.Protobuf,
-            build_file_descriptor_set(type(message)).SerializeToString(),
+            lambda: build_file_descriptor_set(type(message)).SerializeToString(),
         )
         self._writer.add_message(
             channel, self._time_ns, message.SerializeToString(), self._time_ns, sequence
         )
 
     def _ros2(self, topic: str, schema: tuple[str, str], data: bytes) -> None:
-        channel = self._channel(topic, schema[0], SchemaEncoding.ROS2, schema[1].encode())
+        channel = self._channel(topic, schema[0], SchemaEncoding.ROS2, schema[1].encode)
         self._writer.add_message(channel, self._time_ns, data, self._time_ns)
 
     def write_step(
@@ -180,25 +179,33 @@ class TrajectoryWriter:
             w, x, y, z = data.xquat[body]
             t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = x, y, z, w
         self._protobuf(TF_TOPIC, transforms)
-        joints = [
-            j
-            for j in range(model.njnt)
-            if int(model.jnt_type[j])
-            in (mujoco.mjtJoint.mjJNT_HINGE.value, mujoco.mjtJoint.mjJNT_SLIDE.value)
+        if self._joints is None:  # the model's hinge and slide joints and their motors, once
+            joints = [
+                j
+                for j in range(model.njnt)
+                if int(model.jnt_type[j])
+                in (mujoco.mjtJoint.mjJNT_HINGE.value, mujoco.mjtJoint.mjJNT_SLIDE.value)
+            ]
+            motors = {
+                int(model.actuator_trnid[a, 0]): a
+                for a in range(model.nu)
+                if int(model.actuator_trntype[a]) == mujoco.mjtTrn.mjTRN_JOINT.value
+            }
+            self._joints = joints, [model.joint(j).name for j in joints], motors
+        joints, names, motors = self._joints
+        effort = [
+            float(action[motors[j]]) if j in motors and motors[j] < action.size else 0.0
+            for j in joints
         ]
-        effort = dict.fromkeys(joints, 0.0)
-        for a in range(min(model.nu, action.size)):
-            if int(model.actuator_trntype[a]) == mujoco.mjtTrn.mjTRN_JOINT.value:
-                effort[int(model.actuator_trnid[a, 0])] = float(action[a])
         self._ros2(
             JOINTS_TOPIC,
             (ros2.JOINT_STATE_TYPE, ros2.JOINT_STATE_SCHEMA),
             ros2.encode_joint_state(
                 self._time_ns,
-                [model.joint(j).name for j in joints],
+                names,
                 [float(env_data.qpos[model.jnt_qposadr[j]]) for j in joints],
                 [float(env_data.qvel[model.jnt_dofadr[j]]) for j in joints],
-                [effort[j] for j in joints],
+                effort,
             ),
         )
 
