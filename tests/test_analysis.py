@@ -189,7 +189,7 @@ def test_read_out_settings_are_not_changes_to_what_a_run_learns() -> None:
     from transfer.analysis.table import changes
 
     config = default_config("reward_transfer", "quick", seeds=[0, 1, 2])
-    config.oracle = config.retrain = True  # extra, labelled read-outs of the same learning
+    config.readouts, config.retrain = ["last", "oracle"], True  # labelled read-outs, same learning
     assert changes(dataclasses.asdict(config)) == "defaults"
     config.learner.reward_lr = 3e-4
     assert changes(dataclasses.asdict(config)) == "learner.reward_lr=0.0003"

@@ -9,7 +9,7 @@ import torch
 from rewards.registry import Registry
 from transfer.analysis.agreement import score, step_correlation
 from transfer.common.rollouts import Demonstrations, collect
-from transfer.learners.base import LearnerConfig
+from transfer.learners.base import READOUTS, LearnerConfig
 from transfer.learners.ml_irl import MLIRL
 from transfer.rl.sac import SAC, SACConfig
 
@@ -78,7 +78,7 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
         {},
         {
             "agent_samples": "fresh",
-            "export_average": 3,
+            "average_window": 3,
             "iterations": 4,
             "reward_grad_penalty": 1.0,
         },
@@ -95,12 +95,11 @@ def test_resume_continues_exactly(demos, tmp_path, options) -> None:
     ):
         torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
     torch.testing.assert_close(resumed.agent.params, learner.agent.params, rtol=0, atol=0)
-    for ours, theirs in zip(
-        resumed.exported_net().tensors().values(),
-        learner.exported_net().tensors().values(),
-        strict=True,
-    ):
-        torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
+    for readout in READOUTS:  # what every read-out keeps (sums, statistics, picks) resumes too
+        ours, theirs = resumed.exported_net(0, readout), learner.exported_net(0, readout)
+        assert ours.spec == theirs.spec
+        for mine, other in zip(ours.tensors().values(), theirs.tensors().values(), strict=True):
+            torch.testing.assert_close(mine, other, rtol=0, atol=0)
 
 
 def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monkeypatch) -> None:
@@ -139,28 +138,35 @@ def test_input_normalization_uses_the_expert_states(demos, tmp_path) -> None:
     torch.testing.assert_close(loaded.net(obs), learner.reward(obs[None])[0].detach())
 
 
-def test_exported_reward_is_the_average_of_the_last_k_iterations(demos) -> None:
-    learner = MLIRL("Pendulum-v1", demos, [0, 1], config(iterations=5, export_average=2))
+def test_average_readout_is_the_mean_of_the_last_k_iterations_parameters(demos, tmp_path) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config(iterations=5, average_window=2))
     snapshots = []
     learner.learn(
         5, on_iteration=lambda lr, _: snapshots.append([w.detach().clone() for w in lr.weights])
     )
-    exported = learner.exported_net(member=1)
-    for i, weight in enumerate(exported.weights):
+    averaged = learner.exported_net(member=1, readout="average")
+    for i, weight in enumerate(averaged.weights):
         torch.testing.assert_close(weight.detach(), (snapshots[3][i][1] + snapshots[4][i][1]) / 2)
-    assert not torch.equal(exported.weights[0].detach(), learner.weights[0][1].detach())
+    assert not torch.equal(averaged.weights[0].detach(), learner.weights[0][1].detach())
+    # The default read-out is the last iteration's reward, whatever else is kept.
+    torch.testing.assert_close(
+        learner.exported_net(member=1).weights[0], learner.weights[0][1].detach()
+    )
+    artifact = learner.export(Registry(tmp_path), "averaged", member=1, readout="average")
+    assert artifact.metadata["metrics"] == {"readout": "average", "averaged_iterations": 2}
 
 
-def test_standardized_export_has_zero_mean_unit_std_on_the_last_gradients_states(
+def test_standardized_readout_has_zero_mean_unit_std_on_the_last_gradients_states(
     demos, tmp_path
 ) -> None:
     one = demos.first(1)  # one expert episode: the gradient's expert states are known
-    learner = MLIRL("Pendulum-v1", one, [0], config(export_standardized=True)).learn(3)
+    learner = MLIRL("Pendulum-v1", one, [0], config()).learn(3)
     agent_obs, _, _ = learner._agent_trajectories()
     states = torch.from_numpy(
         np.concatenate((agent_obs.reshape(-1, 3), one.observations.reshape(-1, 3)))
     )
-    loaded = Registry(tmp_path).load(learner.export(Registry(tmp_path), "standardized").ref)
+    artifact = learner.export(Registry(tmp_path), "standardized", readout="standardized")
+    loaded = Registry(tmp_path).load(artifact.ref)
     values = loaded.net(states).detach()
     assert abs(float(values.mean())) < 1e-4 and abs(float(values.std()) - 1) < 1e-4
     assert loaded.metadata["spec"]["out_scale"] != 1.0
@@ -225,8 +231,8 @@ def test_oracle_pick_is_the_reward_of_the_iteration_with_the_best_true_return(
         best = int(np.argmax([r[member] for r in returns]))
         assert learner.oracle_iteration[member] == best
         torch.testing.assert_close(
-            learner.exported_net(member, oracle=True).weights[0].detach(),
+            learner.exported_net(member, "oracle").weights[0].detach(),
             snapshots[best][0][member],
         )
-    artifact = learner.export(Registry(tmp_path), "oracle", member=1, oracle=True)
+    artifact = learner.export(Registry(tmp_path), "oracle", member=1, readout="oracle")
     assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle_iteration[1]

@@ -7,6 +7,7 @@ import importlib
 import io
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -265,27 +266,42 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     assert different.returncode == 0 and "reusing" not in different.stderr
 
 
-def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
-    tmp_path, registry_env, monkeypatch
-) -> None:
-    """Data transfer with AIRL (ML-IRL's runs are the other smoke tests): its agent is the
-    headline, and a fresh SAC is trained on the reward it exports (g, not the shaped f)."""
-    from transfer import data
-    from transfer.cli import run
-    from transfer.experiments import stages
+@pytest.fixture()
+def reward_learners(monkeypatch) -> list:
+    """Every SAC that learns on a ``reward_fn`` (a learned reward), once each, in the order
+    they first learn; inspected after they learned."""
     from transfer.rl.sac import SAC
 
-    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
-    seen = []  # every SAC that learned on a learned reward, after it learned
+    seen = []
     learn = SAC.learn
 
     def spy(self, steps, reward_fn=None, **kwargs):
         result = learn(self, steps, reward_fn, **kwargs)
-        if reward_fn is not None:
+        if reward_fn is not None and all(self is not agent for agent in seen):
             seen.append(self)
         return result
 
     monkeypatch.setattr(SAC, "learn", spy)
+    return seen
+
+
+def assert_trained_on(agent, refs: list[str]) -> None:
+    """Every transition in each member's buffer is labelled by that member's registry reward."""
+    for member, ref in enumerate(refs):
+        obs = torch.from_numpy(agent.buffer.observations[member, : agent.buffer.size])
+        learned = torch.from_numpy(agent.buffer.learned[member, : agent.buffer.size])
+        torch.testing.assert_close(learned, Registry().load(ref).net(obs).detach())
+
+
+def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
+    tmp_path, registry_env, monkeypatch, reward_learners
+) -> None:
+    """Data transfer with AIRL (ML-IRL's runs are the other smoke tests): its agent is the
+    headline, and a fresh SAC is trained on the reward it exports (g, not the shaped f)."""
+    from transfer import data
+    from transfer.experiments import stages
+
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
     episodes = []  # per evaluation point: the learning curve's points are cheaper than the final one
     evaluate_members = stages.evaluate_members
 
@@ -294,21 +310,8 @@ def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
         return evaluate_members(agent, env, n, seed)
 
     monkeypatch.setattr(stages, "evaluate_members", counting)
-    argv = [
-        "--budget",
-        "smoke",
-        "--seeds",
-        "0",
-        "1",
-        "--set",
-        "retrain=true",
-        "--method",
-        "airl",
-        "--out",
-        str(tmp_path / "run"),
-        "--no-progress",
-    ]
-    assert run(data.main, data.build_parser(), argv) == 0
+    argv = shlex.split("--budget smoke --seeds 0 1 --set retrain=true --method airl --no-progress")
+    assert run(data.main, data.build_parser(), [*argv, "--out", str(tmp_path / "run")]) == 0
     # AIRL's agent, ground truth, retrained SAC: a learning-curve point, then the final one
     assert episodes == [1, 2] * 3
     results = check_run_folder(
@@ -320,15 +323,46 @@ def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
     assert list(results["results"]) == ["AIRL agent", "SAC retrained on the learned reward"]
     # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
     refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
-    nets = [Registry().load(ref).net for ref in refs]
-    assert len({id(agent) for agent in seen}) == 2  # AIRL's agent, then one fresh SAC
-    agent = seen[-1]
+    assert len(reward_learners) == 2  # AIRL's agent, then one fresh SAC
+    agent = reward_learners[-1]
     assert agent.steps == 1_000 and agent.env_id == "transfer/DisabledAnt-v0"
-    for member, net in enumerate(nets):
-        obs = torch.from_numpy(agent.buffer.observations[member, : agent.buffer.size])
-        learned = torch.from_numpy(agent.buffer.learned[member, : agent.buffer.size])
-        torch.testing.assert_close(learned, net(obs).detach())
+    assert_trained_on(agent, refs)
     assert "SAC retrained on the learned reward" in (tmp_path / "run" / "report.md").read_text()
+
+
+def test_each_readout_trains_its_own_destination_sac_on_that_readouts_rewards(
+    tmp_path, registry_env, monkeypatch, reward_learners
+) -> None:
+    """One ML-IRL run, three read-outs of its rewards: the first the headline (stage 2), the
+    others after the ground truth, each a fresh SAC trained on exactly that read-out."""
+    from transfer import reward
+
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
+    chosen = ["standardized", "average", "oracle"]
+    argv = shlex.split("--budget smoke --seeds 0 1 --no-progress --set schedule.transfer_steps=600")
+    argv += ["--set", f"readouts={json.dumps(chosen)}", "--out", str(tmp_path / "run")]
+    assert run(reward.main, reward.build_parser(), argv) == 0
+    stages = ["1_ml_irl_source", "2_sac_standardized_reward", "3_sac_true_reward"]
+    stages += ["4_sac_average_reward", "5_sac_oracle_reward"]
+    results = check_run_folder(tmp_path / "run", "reward_transfer", stages)
+    assert results["headline"] == "SAC on the standardized learned reward"
+    assert set(results["results"]) == {
+        "SAC on the standardized learned reward",
+        "SAC on the learned reward averaged over its last iterations",
+        "SAC on the oracle-selected reward (picked by true return)",
+    }
+    exported = json.loads((tmp_path / "run" / "rewards.json").read_text())
+    assert exported["rewards"] == exported["readouts"]["standardized"]
+    assert len(reward_learners) == 4  # ML-IRL's agent, then one fresh SAC per read-out
+    for agent, readout in zip(reward_learners[1:], chosen, strict=True):
+        assert agent.env_id == "transfer/DisabledAnt-v0" and agent.steps == 600
+        refs = exported["readouts"][readout]
+        assert [ref.split("@")[0] for ref in refs] == [
+            f"reward_transfer-CustomAnt-v0-seed{seed}-{readout}" for seed in (0, 1)
+        ]
+        assert {Registry().load(ref).metadata["metrics"]["readout"] for ref in refs} == {readout}
+        assert_trained_on(agent, refs)
+    assert Registry().load(exported["readouts"]["standardized"][0]).net.spec.out_scale != 1.0
 
 
 def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, registry_env) -> None:
@@ -373,8 +407,6 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         "--seeds",
         "0",
         "1",
-        "--set",
-        "oracle=true",
         "--out",
         str(run_dir),
     ]
@@ -392,20 +424,10 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     resumed = command("transfer.reward", "--resume", str(run_dir), env=registry_env)
     assert resumed.returncode == 0, resumed.stderr
     assert "1_ml_irl_source: already done" in resumed.stderr
-    stages = ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward", "4_sac_oracle_reward"]
+    stages = ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"]
     check_run_folder(run_dir, "reward_transfer", stages)
     results = json.loads((run_dir / "results.json").read_text())
     assert "--out" in results["command"] and "--resume" in results["resumed_with"][0]
-    # The oracle pick is its own read-out, on its own (labelled) rewards.
-    assert list(results["results"]) == [
-        "SAC on the learned reward",
-        "SAC on the oracle-selected reward (picked by true return)",
-    ]
-    oracle = json.loads((run_dir / "rewards.json").read_text())["oracle_rewards"]
-    assert [ref.split("@")[0] for ref in oracle] == [
-        f"reward_transfer-CustomAnt-v0-seed{s}-oracle" for s in (0, 1)
-    ]
-    assert all("oracle_iteration" in Registry().load(ref).metadata["metrics"] for ref in oracle)
     for name in Registry().names():  # one version per seed: the finished stage was not redone
         assert Registry().versions(name) == [1]
 
@@ -528,6 +550,15 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
             "one of ml_irl",
         ),
         (("transfer.reward", "--method", "bc", "--out", str(tmp_path / "m")), "learns no reward"),
+    ]
+    cases += [  # read-outs of the learned reward
+        ((module, "--set", f"readouts={readouts}", "--out", str(tmp_path / "m")), message)
+        for module, readouts, message in (
+            ("transfer.reward", '["oracle"]', "cannot be the headline"),
+            ("transfer.reward", '["last", "best"]', "'best' is not one of last"),
+            ("transfer.reward", '["last", "last"]', "each read-out once"),
+            ("transfer.data", '["average"]', "a reward transfer learns only"),
+        )
     ]
     for args, message in cases:
         code, stderr = in_process(*args)

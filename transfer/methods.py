@@ -13,13 +13,22 @@ METHOD_LABELS = {
 POLICY_ONLY = {"bc"}
 
 
+#: The destination SAC of each read-out of a learned reward (``transfer.learners.base.READOUTS``):
+#: its stage's name without the number, and its label.
+REWARD_READOUTS = {
+    "last": ("sac_learned_reward", "SAC on the learned reward"),
+    "average": (
+        "sac_average_reward",
+        "SAC on the learned reward averaged over its last iterations",
+    ),
+    "standardized": ("sac_standardized_reward", "SAC on the standardized learned reward"),
+    "oracle": ("sac_oracle_reward", "SAC on the oracle-selected reward (picked by true return)"),
+}
+
+
 def stage_label(stage: str) -> str | None:
     """What a pipeline stage's policies are, from its name without the number (``ml_irl_destination``)."""
-    fixed = {
-        "sac_learned_reward": "SAC on the learned reward",
-        "sac_true_reward": "SAC on the true reward",
-        "sac_oracle_reward": "SAC on the oracle-selected reward",
-    }
+    fixed = dict(REWARD_READOUTS.values()) | {"sac_true_reward": "SAC on the true reward"}
     if stage in fixed:
         return fixed[stage]
     method, _, where = stage.rpartition("_")
@@ -30,14 +39,11 @@ def stage_label(stage: str) -> str | None:
     )
 
 
-def readouts(kind: str, method: str) -> dict[str, str]:
+def readouts(kind: str, method: str, rewards: list[str] = ("last",)) -> dict[str, str]:
     """The read-outs of a run of ``kind`` (stage name without its number -> label); the first
-    is the headline."""
+    is the headline. ``rewards``: a reward transfer's read-outs of its learned reward."""
     if kind == "reward_transfer":
-        return {
-            "sac_learned_reward": "SAC on the learned reward",
-            "sac_oracle_reward": "SAC on the oracle-selected reward (picked by true return)",
-        }
+        return dict(REWARD_READOUTS[r] for r in rewards)
     return {
         f"{method}_destination": f"{METHOD_LABELS[method]} agent",
         "sac_learned_reward": "SAC retrained on the learned reward",

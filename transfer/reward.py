@@ -11,8 +11,10 @@
 5. the ground-truth baseline: SAC in the destination on the true reward, same budget and seeds;
 6. a report (results.json, report.md, curves.png) in the run folder.
 
-With ``--set oracle=true`` a further SAC is trained on each seed's reward of the iteration with
-the best true return (the ML-IRL reference code's pick): reported as its own, labelled read-out.
+With ``--set readouts='["last", "average", "standardized", "oracle"]'`` a SAC is trained on each
+read-out of every seed's learned reward (``transfer.learners.base``: the last iteration's, an
+average over the last ones, standardized, or the oracle pick of the best true return), each
+reported as its own, labelled row, the first the headline: a paired comparison on one run.
 
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
@@ -80,15 +82,19 @@ def main(args) -> int:
         )
         refs = learned["rewards"]
         method = f"{METHOD_LABELS[config.method]} in {config.src}, rewards {', '.join(refs)}"
+    labels = readouts("reward_transfer", config.method, config.readouts)
+    stages = list(labels)
     rewards = load_rewards(refs, config.dst)
-    transfer = train_and_evaluate(pipeline, "2_sac_learned_reward", config.dst, rewards)
-    labels = readouts("reward_transfer", config.method)
-    outcomes = {labels["sac_learned_reward"]: transfer}
+    outcomes = {
+        labels[stages[0]]: train_and_evaluate(pipeline, f"2_{stages[0]}", config.dst, rewards)
+    }
     baseline = ground_truth(pipeline, "3_sac_true_reward", config.dst)
-    if config.oracle and not config.reward:
-        oracle = load_rewards(learned["oracle_rewards"], config.dst)
-        outcomes[labels["sac_oracle_reward"]] = train_and_evaluate(
-            pipeline, "4_sac_oracle_reward", config.dst, oracle
+    for number, (readout, stage) in enumerate(
+        zip(config.readouts[1:], stages[1:], strict=True), start=4
+    ):
+        rewards = load_rewards(learned["readouts"][readout], config.dst)
+        outcomes[labels[stage]] = train_and_evaluate(
+            pipeline, f"{number}_{stage}", config.dst, rewards
         )
     results = write_report(pipeline, method, outcomes, baseline, {"rewards": refs})
     pipeline.say(f"done: {run_dir / 'report.md'}")

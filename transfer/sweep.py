@@ -21,9 +21,9 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
     name = "fresh-samples"
     set = {"learner.agent_samples" = "fresh", "learner.agent_episodes" = 10}
     [[variants]]
-    name = "standardized"
+    name = "lr3e-4"
     experiments = ["reward"]      # a variant may run in some of the experiments only
-    set = {"learner.export_standardized" = true}
+    set = {"learner.reward_lr" = 3e-4}
 
 ``population = true`` runs all seeds of a setting in one process, as the pipelines' population
 (batched networks, one env per seed): on few cores that costs less per seed than a process per
@@ -297,8 +297,9 @@ def finalize(folder: Path) -> None:
 
     from rewards.registry import Registry
 
-    refs = storage.read_json(folder / "rewards.json")
-    for ref in (*refs["rewards"], *refs.get("oracle_rewards", [])):
+    exported = folder / "rewards.json"  # none where a run learned no reward (BC, --reward)
+    refs = storage.read_json(exported)["readouts"] if exported.exists() else {}
+    for ref in dict.fromkeys(ref for readout in refs.values() for ref in readout):
         target = folder / "rewards" / ref.split("@")[0]
         if not target.exists():
             Registry().export(ref, target)

@@ -26,7 +26,7 @@ NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
 #: Settings that change how a run is observed or computed, or add a labelled read-out (its own
 #: table row), not what it learns.
 NOT_LEARNING = {
-    "oracle",
+    "readouts",
     "retrain",
     "schedule.irl_record_every",
     "schedule.irl_checkpoint_every",
@@ -118,7 +118,7 @@ def run_rows(run_dir: Path) -> list[Row]:
     results = run_dir / "results.json"
     commit = storage.read_json(results).get("project_commit") if results.is_file() else None
     rows = []
-    for stage, label in readouts(config["kind"], config["method"]).items():
+    for stage, label in readouts(config["kind"], config["method"], config["readouts"]).items():
         if stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
         final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]

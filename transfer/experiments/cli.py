@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from transfer.experiments.config import (
     default_config,
 )
 from transfer.experiments.folders import load_demos
+from transfer.learners.base import READOUTS
 from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
 
@@ -132,11 +134,28 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         raise UsageError(
             f"--method {config.method} learns no reward: it runs in data transfer only"
         )
+    check_readouts(config)
     config.learner.iterations = config.schedule.irl_iterations
     config.learner.sac_steps = config.schedule.sac_steps
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir
+
+
+def check_readouts(config: PipelineConfig) -> None:
+    """``readouts``: known, each once, the oracle never the headline, and only where a reward
+    transfer learns its reward."""
+    given = "--set readouts=" + json.dumps(config.readouts)
+    if not config.readouts or len(set(config.readouts)) != len(config.readouts):
+        raise UsageError(f"{given}: a non-empty list, each read-out once")
+    if unknown := [r for r in config.readouts if r not in READOUTS]:
+        raise UsageError(f"{given}: {unknown[0]!r} is not one of {', '.join(READOUTS)}")
+    if config.readouts[0] == "oracle":
+        raise UsageError(
+            f"{given}: the oracle pick uses the true reward; it cannot be the headline"
+        )
+    if config.readouts != ["last"] and (config.kind != "reward_transfer" or config.reward):
+        raise UsageError(f"{given}: read-outs of a reward that a reward transfer learns only")
 
 
 def reward_versions(refs: list[str]) -> list[str]:

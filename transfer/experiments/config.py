@@ -137,10 +137,11 @@ class PipelineConfig:
     """the learner's settings (``learner.reward_lr``, ``learner.sac.batch_size``...)"""
     sac: SACConfig = field(default_factory=SACConfig)  # destination SAC (transfer and ground truth)
     threads: int = 1
-    oracle: bool = False
-    """reward transfer: also train a SAC in the destination on each seed's oracle-selected
-    reward (the iteration with the best true return, as the reference code picked it): a
-    labelled read-out that uses the true reward, never the headline"""
+    readouts: list[str] = field(default_factory=lambda: ["last"])
+    """reward transfer: the read-outs of each seed's learned reward that a SAC is trained on in
+    the destination, each its own labelled row, the first the headline: ``last``, ``average``,
+    ``standardized`` or ``oracle`` (``transfer.learners.base``; picked by the true return, so
+    never the headline)"""
     retrain: bool = False
     """data transfer: also train a fresh SAC in the destination on the final learned rewards, a
     second read-out beside ML-IRL's own agent (the paper's number is the agent's)"""

@@ -300,39 +300,34 @@ def learner_stage(
     if not method.learns_reward:
         return run.finish(
             stage,
-            {
-                "rewards": [],
-                "oracle_rewards": [],
-                "curve": curve,
-                "final": curve[-1] if curve else None,
-            },
+            {"rewards": [], "readouts": {}, "curve": curve, "final": curve[-1] if curve else None},
         )
     exported = run.dir / "rewards.json"
-    if exported.exists():  # exported before an interruption: do not store the rewards twice
-        refs = storage.read_json(exported)["rewards"]
-    else:
+    if not exported.exists():  # else exported before an interruption: not stored twice
         registry = Registry()
-        refs, oracle_refs = [], []
+        refs = {readout: [] for readout in cfg.readouts}
         for i, seed in enumerate(cfg.seeds):
             recent = learner.agent.stats.recent[i]
             metrics = {"agent_true_return": float(recent[-1]) if recent else None}
             name = f"{cfg.kind}-{envs.resolve_env_id(env).split('/')[-1]}-seed{seed}"
-            refs.append(learner.export(registry, name, member=i, metrics=metrics).ref)
-            if cfg.oracle:
-                oracle_refs.append(
-                    learner.export(registry, f"{name}-oracle", member=i, oracle=True).ref
+            for readout in cfg.readouts:
+                suffix = "" if readout == "last" else f"-{readout}"
+                refs[readout].append(
+                    learner.export(registry, name + suffix, i, metrics, readout).ref
                 )
-        document = {"registry": str(registry.root), "rewards": refs}
         storage.atomic_write_json(
-            exported, document | ({"oracle_rewards": oracle_refs} if cfg.oracle else {})
+            exported,
+            {"registry": str(registry.root), "rewards": refs[cfg.readouts[0]], "readouts": refs},
         )
-    run.say(f"{stage}: learned rewards exported to the registry as {', '.join(refs)}")
-    oracle_refs = storage.read_json(exported).get("oracle_rewards", [])
+    document = storage.read_json(exported)
+    run.say(
+        f"{stage}: learned rewards exported to the registry as {', '.join(document['rewards'])}"
+    )
     return run.finish(
         stage,
         {
-            "rewards": refs,
-            "oracle_rewards": oracle_refs,
+            "rewards": document["rewards"],
+            "readouts": document["readouts"],
             "curve": curve,
             "final": curve[-1] if curve else None,
         },

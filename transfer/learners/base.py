@@ -13,16 +13,20 @@ Each iteration k, for every member (seed) of the population at once:
 
 A method is its loss (and, for the adversarial ones, the reward SAC trains on and the extra
 networks its loss needs); everything else lives here: the population of reward networks
-r_theta(s) (or r_theta(s, a)), the optional input normalization, what is exported (the last
-iteration's reward, or the mean of its parameters over the last K iterations, optionally
-standardized r' = (r - m) / s over the last gradient's expert and agent states: a learned reward
-has no scale of its own, and the learner that reuses it is not scale-invariant), checkpoints and
+r_theta(s) (or r_theta(s, a)), the optional input normalization, the read-outs, checkpoints and
 the registry.
 
-For comparison only, each member also keeps its *oracle* reward: theta_k of the iteration whose
-SAC phase reached the best true return. Selecting by the true return is what a user without the
-true reward cannot do; ``exported_net(oracle=True)`` lets a pipeline report it as a labelled
-read-out of its own.
+Read-outs (``READOUTS``): one training run keeps every candidate reward a user might export, so
+that they are compared on the very same run (a paired comparison, at the cost of one run):
+
+    last          theta_K, the final iteration's reward;
+    average       the mean of theta_k over the last ``average_window`` iterations;
+    standardized  theta_K's r' = (r - m) / s, m and s over the last gradient's expert and agent
+                  states: a learned reward has no scale of its own, and the learner that reuses
+                  it is not scale-invariant;
+    oracle        theta_k of the iteration whose SAC phase reached the best true return (the
+                  reference code's pick). Selecting by the true return is what a user without
+                  the true reward cannot do: a labelled comparison, never a headline.
 """
 
 from __future__ import annotations
@@ -49,6 +53,8 @@ from transfer.rl.sac import SAC, SACConfig
 
 #: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
 EXPERT_STREAM, FRESH_STREAM = 1, 2
+#: What a learner can export (see the module docstring); ``last`` is the default.
+READOUTS = ("last", "average", "standardized", "oracle")
 #: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
 NET_SEED_STRIDE = 7919
 
@@ -85,10 +91,9 @@ class LearnerConfig:
     reward_input_norm: bool = False
     """feed the reward (x - mean) / std of its entries over the expert's states (entries that the
     expert holds constant are only shifted)"""
-    export_average: int = 0
-    """export the mean of the reward's parameters over the last K iterations (0: the last one)"""
-    export_standardized: bool = False
-    """export (r - mean) / std, both over the last gradient's expert and agent states"""
+    average_window: int = 10
+    """the ``average`` read-out: the mean of the reward's parameters over this many last
+    iterations (at most ``iterations``)"""
     obs_indices: tuple[int, ...] | None = None
     """observation entries the reward reads (None: all)"""
     estimator_discount: float | None = None
@@ -231,16 +236,15 @@ class RewardLearner:
             if self.extra
             else None
         )
-        # Running sums of the parameters over the last ``export_average`` iterations.
+        # Running sums of the parameters over the last ``average_window`` iterations.
         self.parameter_sums = [torch.zeros_like(p) for p in self.net.parameters]
         self.averaged = 0
-        # Per member: mean and std of the exported reward over the last gradient's states.
-        self.export_stats = [(0.0, 1.0)] * self.n
-        # The oracle pick: parameters, true return, iteration and standardization of each member.
+        # Per member: mean and std of the last reward over the last gradient's states.
+        self.last_stats = [(0.0, 1.0)] * self.n
+        # The oracle pick: parameters, true return and iteration of each member.
         self.oracle_parameters = [p.detach().clone() for p in self.net.parameters]
         self.oracle_return = torch.full((self.n,), -math.inf)
         self.oracle_iteration = [0] * self.n
-        self.oracle_stats = [(0.0, 1.0)] * self.n
         self.iteration = 0
         self.env_steps_per_s = float("nan")
         # The code that trains the reward: the commit it started from, and any it was resumed on.
@@ -271,10 +275,8 @@ class RewardLearner:
             raise ValueError(
                 f"sac_steps must be a multiple of the episode length {self.horizon} covering agent_episodes"
             )
-        if not 0 <= cfg.export_average <= cfg.iterations:
-            raise ValueError(
-                f"export_average must lie in [0, iterations], not {cfg.export_average}"
-            )
+        if cfg.average_window < 1:
+            raise ValueError(f"average_window must be at least 1, not {cfg.average_window}")
 
     # ----------------------------------------------------------------------------- the method
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
@@ -312,24 +314,19 @@ class RewardLearner:
     def policy(self, member: int = 0) -> Policy:
         return self.agent.policy(member)
 
-    def _export_parameters(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Population parameters of the reward to export: current, or averaged."""
+    def exported_net(self, member: int = 0, readout: str = "last") -> RewardNet:
+        """Member's reward as read out by ``readout``, one of ``READOUTS`` (module docstring)."""
+        if readout not in READOUTS:
+            raise ValueError(f"readout must be one of {', '.join(READOUTS)}, not {readout!r}")
         params = self.net.parameters
-        if self.averaged:
+        if readout == "average" and self.averaged:
             params = [total / self.averaged for total in self.parameter_sums]
-        return params[: len(self.weights)], params[len(self.weights) :]
-
-    def exported_net(self, member: int = 0, oracle: bool = False) -> RewardNet:
-        """Member's reward as ``export`` writes it (``export_average``, ``export_standardized``),
-        or its oracle pick (see the module docstring)."""
-        if oracle:
-            cut = len(self.weights)
-            weights, biases = self.oracle_parameters[:cut], self.oracle_parameters[cut:]
-        else:
-            weights, biases = self._export_parameters()
+        elif readout == "oracle":
+            params = self.oracle_parameters
+        weights, biases = params[: len(self.weights)], params[len(self.weights) :]
         spec = self.spec
-        if self.config.export_standardized:
-            shift, scale = (self.oracle_stats if oracle else self.export_stats)[member]
+        if readout == "standardized":
+            shift, scale = self.last_stats[member]
             spec = replace(spec, out_shift=shift, out_scale=scale)
         return RewardNet(
             spec, [w[member].detach() for w in weights], [b[member, 0].detach() for b in biases]
@@ -410,8 +407,6 @@ class RewardLearner:
             for i in np.flatnonzero((returns > self.oracle_return).numpy()):
                 for snapshot, p in zip(self.oracle_parameters, self.net.parameters, strict=True):
                     snapshot[i] = p[i]
-                values = torch.cat((r_agent[i].flatten(), r_expert[i].flatten()))
-                self.oracle_stats[i] = (float(values.mean()), float(values.std().clamp_min(1e-6)))
                 self.oracle_return[i], self.oracle_iteration[i] = returns[i], self.iteration
         self.optimizer.zero_grad(set_to_none=True)
         if self.extra_optimizer:
@@ -421,17 +416,16 @@ class RewardLearner:
         if self.extra_optimizer:
             self.extra_optimizer.step()
         self.iteration += 1
-        if self.iteration > cfg.iterations - cfg.export_average:
+        if self.iteration > cfg.iterations - cfg.average_window:
             with torch.no_grad():
                 for total, p in zip(self.parameter_sums, self.net.parameters, strict=True):
                     total += p
             self.averaged += 1
         with torch.no_grad():
-            weights, biases = self._export_parameters()
-            exported = nets.forward(self.spec, weights, biases, states, actions)  # (N, S)
-            self.export_stats = [
+            last = self.net(states, actions)  # (N, S)
+            self.last_stats = [
                 (float(m), float(s))
-                for m, s in zip(exported.mean(1), exported.std(1).clamp_min(1e-6), strict=True)
+                for m, s in zip(last.mean(1), last.std(1).clamp_min(1e-6), strict=True)
             ]
             learned, true = r_agent.detach().flatten(1), agent_true.flatten(1)
             correlation = [
@@ -443,7 +437,7 @@ class RewardLearner:
             "env_steps": self.agent.steps,
             "reward_loss": loss.detach().tolist(),
             "reward_grad_penalty": penalty.detach().tolist(),
-            "exported_reward_std": [s for _, s in self.export_stats],
+            "reward_std": [s for _, s in self.last_stats],
             "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
             "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
             # the stochastic policy, as SAC collected (or sampled) them
@@ -468,9 +462,9 @@ class RewardLearner:
         name: str,
         member: int = 0,
         metrics: dict[str, Any] | None = None,
-        oracle: bool = False,
+        readout: str = "last",
     ) -> Artifact:
-        """Save member's reward (its oracle pick with ``oracle``) to the registry as ``name``."""
+        """Save member's reward, as read out by ``readout``, to the registry as ``name``."""
         env = self.agent.envs[0]
         source_env = {
             "id": self.agent.env_id,
@@ -490,16 +484,18 @@ class RewardLearner:
             "project_commit": next((c for c in commits if c), None),
             "project_commits": commits,
         }
-        if oracle:
-            metrics = {
-                **(metrics or {}),
+        metrics = {**(metrics or {}), "readout": readout}
+        if readout == "average":
+            metrics["averaged_iterations"] = self.averaged
+        if readout == "oracle":
+            metrics |= {
                 "oracle_selected_by": "best true return of the agent's episodes",
                 "oracle_iteration": self.oracle_iteration[member],
                 "oracle_true_return": float(self.oracle_return[member]),
             }
         return registry.save(
             name,
-            self.exported_net(member, oracle),
+            self.exported_net(member, readout),
             algorithm=self.method,
             config=config,
             source_env=source_env,
@@ -527,9 +523,8 @@ class RewardLearner:
             "rngs": [r.bit_generator.state for r in self.rngs],
             "sample_rngs": [r.bit_generator.state for r in self.sample_rngs],
             "averaged": self.averaged,
-            "export_stats": self.export_stats,
+            "last_stats": self.last_stats,
             "oracle_iteration": self.oracle_iteration,
-            "oracle_stats": self.oracle_stats,
             "project_commits": self.project_commits,
         }
         save_learner(self, directory, tensors, meta, with_buffer)
@@ -555,12 +550,11 @@ class RewardLearner:
         if learner.averaged:
             for i, total in enumerate(learner.parameter_sums):
                 total.copy_(tensors[f"sum_{i}"])
-        learner.export_stats = [tuple(s) for s in meta["export_stats"]]
+        learner.last_stats = [tuple(s) for s in meta["last_stats"]]
         for i, snapshot in enumerate(learner.oracle_parameters):
             snapshot.copy_(tensors[f"oracle_{i}"])
         learner.oracle_return = tensors["oracle_return"].clone()
         learner.oracle_iteration = meta["oracle_iteration"]
-        learner.oracle_stats = [tuple(s) for s in meta["oracle_stats"]]
         learner.iteration = meta["iteration"]
         learner.project_commits = meta["project_commits"]
         if (current := project_commit()) != learner.project_commits[-1]:
