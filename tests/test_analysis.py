@@ -126,6 +126,47 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     assert [r.run for r in repeated] == ["seed0", "seed0"]
 
 
+def test_budget_comparison_pairs_a_settings_quick_and_paper_ratios_seed_by_seed(tmp_path) -> None:
+    from transfer.analysis.table import budget_comparison
+
+    truth = [400.0, 400.0, 400.0, 400.0]
+    quick = fake_run(
+        tmp_path / "quick",
+        "reward_transfer",
+        {"2_sac_learned_reward": [100, 200, 300, 400], "3_sac_true_reward": truth},
+        seeds=(0, 1, 2, 3),
+    )
+    paper = fake_run(  # seeds 1-3 shared, the paper budget 0.1 higher on each, the same ranking
+        tmp_path / "paper",
+        "reward_transfer",
+        {"2_sac_learned_reward": [240, 340, 440], "3_sac_true_reward": truth[:3]},
+        seeds=(1, 2, 3),
+        budget="paper",
+    )
+    other = fake_run(  # another setting at the paper budget: not paired with the quick row
+        tmp_path / "other",
+        "reward_transfer",
+        {"2_sac_learned_reward": [0, 0, 0], "3_sac_true_reward": truth[:3]},
+        budget="paper",
+        obs_indices=None,
+    )
+    rows = [r for folder in (quick, paper, other) for r in run_rows(folder)]
+    table = budget_comparison(rows).splitlines()
+    assert len(table) == 3  # header, rule, one pair
+    cells = [c.strip() for c in table[2].split("|")]
+    assert cells[4] == "1,2,3" and cells[5] == "0.75" and cells[6] == "0.85"  # on shared seeds
+    assert cells[7] == "0.50->0.60 0.75->0.85 1.00->1.10"
+    assert cells[8].startswith("+0.10") and cells[9] == "+1.00"
+    assert "No setting was run at both" in budget_comparison(run_rows(quick))
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.table", str(quick), str(paper), "--budgets"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0 and "0.50->0.60" in result.stdout, result.stderr
+
+
 def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:
     import torch
 

@@ -5,6 +5,10 @@ the learned reward; the ML-IRL agent and, when run, the retrained SAC of data tr
 the settings in which each run differs from today's defaults; runs that differ only in their seeds
 (one run per seed, as sweeps make them) are merged into one row; repeats of a seed stay apart. ``--out`` also writes it to a file
 and ``--json`` writes the rows as JSON. This is how the README's tables are made.
+
+``--budgets`` adds how well the ``quick`` budget predicts the ``paper`` one: for every setting run
+at both, on the seeds they share, the per-seed ratios side by side, their mean difference with a
+bootstrap interval, and the rank correlation over seeds.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import sys
 from pathlib import Path
 
 from rewards import storage
-from transfer.analysis.table import TableError, group, markdown, run_rows
+from transfer.analysis.table import TableError, budget_comparison, group, markdown, run_rows
 from transfer.cli import ArgumentParser, UsageError, run
 
 
@@ -30,6 +34,11 @@ def build_parser() -> ArgumentParser:
         action="store_true",
         help="one row per run folder (default: runs that differ only in their seeds are merged)",
     )
+    parser.add_argument(
+        "--budgets",
+        action="store_true",
+        help="also compare each setting's quick and paper budgets on the seeds they share",
+    )
     return parser
 
 
@@ -42,6 +51,10 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
     rows = rows if args.per_run else group(rows)
     text = markdown(rows)
+    if args.budgets:
+        text += "\n\nHow well the `quick` budget predicts the `paper` one:\n\n" + budget_comparison(
+            rows
+        )
     print(text)
     if args.out:
         args.out.write_text(text + "\n")

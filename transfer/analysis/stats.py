@@ -101,3 +101,55 @@ def ratio_summary(
         worst_seed=int(seeds[worst]),
         worst=float(per_seed[worst]),
     )
+
+
+@dataclass(frozen=True)
+class BudgetAgreement:
+    """How well a cheap budget's per-seed ratios predict an expensive one's, on the same seeds:
+    d_i = r_i(expensive) - r_i(cheap)."""
+
+    seeds: list[int]
+    cheap: list[float]
+    """per-seed ratio m_i / g_i at the cheap budget"""
+    expensive: list[float]
+    """per-seed ratio at the expensive budget"""
+    mean_difference: float
+    """mean_i d_i"""
+    interval: tuple[float, float] | None
+    """95% percentile bootstrap interval of mean_i d_i over seeds (None: under three seeds)"""
+    spearman: float | None
+    """rank correlation over seeds of the two budgets' ratios (None: under three seeds, or a
+    constant side): does the cheap budget find the weak seeds?"""
+
+
+def budget_agreement(
+    seeds: Sequence[int], cheap: Sequence[float], expensive: Sequence[float], seed: int = 0
+) -> BudgetAgreement:
+    """Compare per-seed ratios of one setting at two budgets; ``seed`` fixes the bootstrap."""
+    a, b = np.asarray(cheap, dtype=float), np.asarray(expensive, dtype=float)
+    if not (len(seeds) == len(a) == len(b)) or len(a) == 0:
+        raise ValueError("need one ratio per seed at each budget")
+    d = b - a
+    interval = spearman = None
+    if len(d) >= MIN_SEEDS_FOR_INTERVAL:
+        if not np.allclose(d, d[0]):
+            result = stats.bootstrap(
+                (d,),
+                np.mean,
+                vectorized=True,
+                confidence_level=CONFIDENCE,
+                n_resamples=RESAMPLES,
+                method="percentile",
+                rng=np.random.default_rng(seed),
+            )
+            interval = tuple(float(x) for x in result.confidence_interval)
+        if np.ptp(a) > 0 and np.ptp(b) > 0:
+            spearman = float(stats.spearmanr(a, b).statistic)
+    return BudgetAgreement(
+        seeds=[int(s) for s in seeds],
+        cheap=a.tolist(),
+        expensive=b.tolist(),
+        mean_difference=float(d.mean()),
+        interval=interval,
+        spearman=spearman,
+    )

@@ -18,7 +18,7 @@ import numpy as np
 
 from envs.ant import FEATURE_SETS
 from rewards import storage
-from transfer.analysis.stats import RatioSummary, ratio_summary
+from transfer.analysis.stats import RatioSummary, budget_agreement, ratio_summary
 from transfer.errors import TransferError
 from transfer.methods import readouts
 
@@ -195,4 +195,50 @@ def markdown(rows: list[Row]) -> str:
             f"{s.ground_truth_mean:.1f} +- {s.ground_truth_std:.1f} | **{s.ratio:.2f}** | {interval} | "
             f"{s.worst:.2f} (seed {s.worst_seed}) | {' '.join(f'{r:.2f}' for r in s.per_seed)} | {tau} |"
         )
+    return "\n".join(lines)
+
+
+def _on_seeds(summary: RatioSummary, seeds: list[int]) -> RatioSummary:
+    """``summary`` restricted to ``seeds``."""
+    at = [summary.seeds.index(s) for s in seeds]
+    return ratio_summary(
+        seeds, [summary.method[i] for i in at], [summary.ground_truth[i] for i in at]
+    )
+
+
+def budget_comparison(rows: list[Row], cheap: str = "quick", expensive: str = "paper") -> str:
+    """For every setting and read-out run at both budgets, on the seeds they share: the two
+    ratios on those seeds, the per-seed ratios side by side, the mean difference with its interval, and the
+    rank correlation over seeds; a markdown table (no rows: a sentence saying so)."""
+    lines = [
+        f"| kind | changes from the defaults | read-out | seeds | {cheap} | {expensive} | per-seed {cheap} -> {expensive} | mean difference, 95% CI | Spearman over seeds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in rows:
+        for b in rows:
+            same = (a.kind, a.changes, a.readout) == (b.kind, b.changes, b.readout)
+            if not same or (a.budget, b.budget) != (cheap, expensive):
+                continue
+            seeds = [s for s in a.summary.seeds if s in b.summary.seeds]
+            if not seeds:
+                continue
+            shared = [_on_seeds(row.summary, seeds) for row in (a, b)]
+            agreement = budget_agreement(seeds, *(r.per_seed for r in shared))
+            interval = (
+                f"[{agreement.interval[0]:+.2f}, {agreement.interval[1]:+.2f}]"
+                if agreement.interval
+                else "n/a"
+            )
+            rho = f"{agreement.spearman:+.2f}" if agreement.spearman is not None else "n/a"
+            pairs = " ".join(
+                f"{x:.2f}->{y:.2f}"
+                for x, y in zip(agreement.cheap, agreement.expensive, strict=True)
+            )
+            lines.append(
+                f"| {a.kind.replace('_', ' ')} | `{a.changes}` | {a.readout} | "
+                f"{','.join(map(str, seeds))} | {shared[0].ratio:.2f} | {shared[1].ratio:.2f} | "
+                f"{pairs} | {agreement.mean_difference:+.2f} {interval} | {rho} |"
+            )
+    if len(lines) == 2:
+        return f"No setting was run at both the `{cheap}` and the `{expensive}` budget on shared seeds."
     return "\n".join(lines)
