@@ -221,6 +221,18 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     monkeypatch.setattr(report, "TABLE_2", table)
     note = report.paper_budget_note(quick)
     assert "the `paper` budget gave 0.93, 95% CI [" in note and "seeds 100, 101, 102" in note
+    assert "which both budgets ran" not in note  # no quick run on those seeds committed
+    quick_run = fake_run(  # the same setting at the quick budget, on two of the paper's seeds
+        tmp_path / "quick",
+        "reward_transfer",
+        {"2_sac_learned_reward": [200.0, 380.0], "3_sac_true_reward": [400.0, 400.0]},
+        seeds=(100, 102),
+        obs_indices=TORSO_INDICES,
+    )
+    table.write_text(json.dumps([dataclasses.asdict(r) for r in (row, *run_rows(quick_run))]))
+    note = report.paper_budget_note(quick)
+    assert "On seeds 100, 102, which both budgets ran" in note
+    assert "ratio was +0.24 from the quick one's per seed" in note  # (0.45 + 0.025) / 2
     every_entry = default_config("reward_transfer", "quick")
     every_entry.learner.obs_indices = None
     assert "no paper-budget run with these settings" in report.paper_budget_note(every_entry)

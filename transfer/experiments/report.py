@@ -175,7 +175,41 @@ def paper_budget_note(cfg) -> str:
         f"Budget `{cfg.budget}` is not the paper's; with these settings the `paper` budget gave "
         + "; ".join(notes)
         + "."
+        + quick_versus_paper(rows, match)
     )
+
+
+def quick_versus_paper(rows: list[dict], paper_rows: list[dict]) -> str:
+    """For each paper-budget row, the ``quick`` row of its setting on the seeds both ran: how
+    far apart the two budgets' ratios are there (empty when no such row is committed)."""
+    from transfer.analysis.stats import budget_agreement
+
+    notes = []
+    for paper in paper_rows:
+        for quick in rows:
+            key = ("kind", "changes", "readout")
+            if quick["budget"] != "quick" or any(quick[k] != paper[k] for k in key):
+                continue
+            q, p = quick["summary"], paper["summary"]
+            seeds = [s for s in q["seeds"] if s in p["seeds"]]
+            if not seeds:
+                continue
+            pick = [
+                [summary["per_seed"][summary["seeds"].index(s)] for s in seeds]
+                for summary in (q, p)
+            ]
+            agreement = budget_agreement(seeds, *pick)
+            rho = (
+                f", Spearman {agreement.spearman:+.2f} over seeds"
+                if agreement.spearman is not None
+                else ""
+            )
+            notes.append(
+                f" On seeds {', '.join(map(str, seeds))}, which both budgets ran, the paper budget's "
+                f"ratio was {agreement.mean_difference:+.2f} from the quick one's per seed on "
+                f"average{rho} ({quick['readout']})."
+            )
+    return "".join(notes)
 
 
 def reward_features(indices: tuple[int, ...] | None) -> str:
