@@ -12,8 +12,8 @@ One update, for every learner at once (``SAC.update``):
     L_pi   = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)),                        a~ ~ pi(.|s)
     L_alpha = -mean log_alpha (log pi(a~|s) + target_entropy)
 
-The three gradients are computed together by hand (``compute_gradients``; the actor sees the
-critic before this step's critic update, and L_pi does not move the critics), then one Adam step
+The three gradients are computed together by hand (``transfer.rl.sac_gradients``; the actor
+sees the critic before this step's critic update, and L_pi does not move the critics), then one Adam step
 moves every parameter of every learner, which all live in one flat buffer. The reward ``r`` of
 each sampled minibatch comes from ``reward_fn`` when one is given (e.g. a learned reward that
 ML-IRL changes between calls; each stored transition is relabelled once per call), else from
@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 import envs
 from rewards import storage
-from rewards.nets import matmul, mlp
+from rewards.nets import mlp
 from transfer.rl.buffers import Batch, ReplayBuffer
 from transfer.rl.networks import FlatMLP, MLPSpec
 from transfer.rl.optim import FlatAdam
@@ -55,6 +55,7 @@ from transfer.rl.policy import (
     log_prob,
     squash,
 )
+from transfer.rl.sac_gradients import sac_gradients
 from transfer.rl.sac_kernel import NativeUpdate
 
 RewardFn = Callable[[Batch], torch.Tensor]
@@ -80,19 +81,6 @@ CriticLoss = Callable[[CriticView, Batch], torch.Tensor]
 RELABEL_BLOCK = 64
 """env steps whose new transitions one learned-reward call relabels (a torch call per step cost
 more than the reward's arithmetic); they are drawn for updates from then on"""
-
-
-def side_by_side(x: torch.Tensor) -> torch.Tensor:
-    """Critic rows (2N, r, c), [critic 1 of each learner; critic 2 of each], -> (N, r, 2c):
-    each learner's two critics side by side, so that one product serves both."""
-    two_n, rows, cols = x.shape
-    return x.view(2, two_n // 2, rows, cols).permute(1, 2, 0, 3).reshape(two_n // 2, rows, 2 * cols)
-
-
-def one_per_row(x: torch.Tensor) -> torch.Tensor:
-    """The inverse of ``side_by_side``: (N, r, 2c) -> (2N, r, c)."""
-    n, rows, cols = x.shape
-    return x.view(n, rows, 2, cols // 2).permute(2, 0, 1, 3).reshape(2 * n, rows, cols // 2)
 
 
 @dataclass
@@ -369,104 +357,13 @@ class SAC:
             self._compute = self.compute_gradients
             return self.compute_gradients(*args)
 
-    @torch.no_grad()
     def compute_gradients(
         self, batch: Batch, rewards: torch.Tensor, next_noise: torch.Tensor, noise: torch.Tensor
     ) -> dict[str, torch.Tensor]:
         """Write d(L_Q + L_pi + L_alpha)/d params into ``self.grad``; return the losses (N,).
-
         ``next_noise`` draws a' ~ pi(.|s'), ``noise`` draws a~ ~ pi(.|s); both (N, B, act).
-
-        First layers are where the inputs meet the weights, so they are shared: one product
-        of s with [actor | critic 1 | critic 2] (the critics' observation rows), reused by the
-        critics for both (s, a) and (s, a~), and one of s' with [actor | target critic 1 | 2].
-        """
-        n, b, od, h = self.n, rewards.shape[1], self.obs_dim, self.config.hidden[0]
-        alpha = self.log_alpha.exp()[:, None]  # (N, 1)
-        s, s_next, a = batch.observations, batch.next_observations, batch.actions
-        actor_w, actor_b = self.actor.views[0]
-        critic_w, critic_b = (side_by_side(t) for t in self.critic.views[0])  # (N, ., 2H)
-        target_w, target_b = (side_by_side(t) for t in self.critic_target.views[0])
-        s_product = matmul(s, torch.cat((actor_w, critic_w[:, :od]), -1))  # (N, B, 3H)
-        s_next_product = matmul(s_next, torch.cat((actor_w, target_w[:, :od]), -1))
-
-        # One actor pass over [s'; s]: a' for the target, a~ for the actor loss.
-        out, actor_inputs = self.actor.hidden_forward(
-            torch.cat((s_next_product[..., :h], s_product[..., :h]), 1) + actor_b
-        )
-        both = squash(*out.chunk(2, dim=-1), torch.cat((next_noise, noise), dim=1))
-        a_next, log_prob_next = both.action[:, :b], both.log_prob[:, :b]
-        pi = TanhGaussianSample(
-            *(t[:, b:] for t in (both.action, both.log_prob, both.std, both.tanh_raw))
-        )
-
-        # Soft Bellman target (no gradient).
-        pre = s_next_product[..., h:] + matmul(a_next, target_w[:, od:]) + target_b
-        q_next, _ = self.critic_target.hidden_forward(one_per_row(pre))
-        soft_value = q_next.view(2, n, b).amin(0) - alpha * log_prob_next
-        target = rewards + self.config.gamma * (1.0 - batch.terminated) * soft_value
-
-        # One critic pass over [(s, a); (s, a~)]: the first half trains the critics,
-        # L_Q = 1/2 sum_k mean (Q_k - y)^2  ->  dL/dQ_k = (Q_k - y) / B,
-        # the second half only carries L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)) to a~.
-        action_product = matmul(torch.cat((a, pi.action), 1), critic_w[:, od:]).view(n, 2, b, 2 * h)
-        pre = (action_product + s_product[:, None, :, h:] + critic_b[:, None]).view(n, 2 * b, 2 * h)
-        q, critic_inputs = self.critic.hidden_forward(one_per_row(pre))
-        q = q.view(2, n, 2 * b)
-        q_data, q_pi = q[..., :b], q[..., b:]
-        error = q_data - target
-        critic_loss = 0.5 * error.square().mean(-1).sum(0)
-        actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean(-1)
-        first_is_min = q_pi[0] <= q_pi[1]
-        grad_q_pi = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(-1.0 / b)
-        grad_q = torch.cat((error / b, grad_q_pi), dim=-1).view(2 * n, 2 * b, 1)
-        critic_grads, grad_pre = self.critic.hidden_backward(critic_inputs, grad_q, slice(0, b))
-        grad_pre = side_by_side(grad_pre)  # (N, 2B, 2H)
-        grad_pre_data = grad_pre[:, :b]
-        # Both critics' gradients reach a~ through their action rows, summed in one product.
-        grad_action = matmul(grad_pre[:, b:], critic_w[:, od:].transpose(1, 2))
-
-        # Through a~ = tanh(u), u = mean + std * noise, to the actor's outputs.
-        alpha_b = (alpha / b)[..., None]
-        # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
-        grad_u = alpha_b * 2.0 * pi.action + grad_action * (1.0 - pi.action.square())
-        # u depends on log_std through std * noise; log pi has a direct -log_std term.
-        grad_log_std = grad_u * pi.std * noise - alpha_b
-        grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
-        actor_grads, grad_actor_pre = self.actor.hidden_backward(
-            [x[:, b:] for x in actor_inputs], torch.cat((grad_u, grad_raw), dim=-1)
-        )  # only a~ carries a gradient to the actor
-
-        # First layers: the observation rows of the actor and of both critics in one product.
-        grad_s_rows = matmul(s.transpose(1, 2), torch.cat((grad_actor_pre, grad_pre_data), -1))
-        grad_critic_w = torch.cat(
-            (grad_s_rows[..., h:], matmul(a.transpose(1, 2), grad_pre_data)), dim=1
-        )
-        entropy_gap = (pi.log_prob + self.target_entropy).mean(-1)  # L_alpha = -log_alpha gap
-        torch.cat(
-            (
-                torch.cat(
-                    (grad_s_rows[..., :h].flatten(1), grad_actor_pre.sum(1), *actor_grads), 1
-                ).flatten(),
-                torch.cat(
-                    (
-                        one_per_row(grad_critic_w).flatten(1),
-                        one_per_row(grad_pre_data.sum(1, keepdim=True)).flatten(1),
-                        *critic_grads,
-                    ),
-                    1,
-                ).flatten(),
-                -entropy_gap,
-            ),
-            out=self.grad,
-        )
-        return {
-            "critic_loss": critic_loss,
-            "actor_loss": actor_loss,
-            "alpha_loss": -self.log_alpha * entropy_gap,
-            "alpha": alpha.view(-1).clone(),
-            "entropy": -pi.log_prob.mean(-1),
-        }
+        The reference computation (``transfer.rl.sac_gradients``) that the kernel reproduces."""
+        return sac_gradients(self, batch, rewards, next_noise, noise)
 
     def step_envs(self, random: bool) -> list[tuple[int, float, int]]:
         """One env step of every learner; returns (member, return, length) of finished episodes."""
