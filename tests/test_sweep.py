@@ -274,3 +274,20 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         result = sweep(*args, env=registry_env)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+
+
+def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_return(
+    tmp_path,
+) -> None:
+    from transfer.sweep import last_return
+
+    cell = tmp_path / "cell"
+    cell.mkdir()
+    (cell / "config.json").write_text(json.dumps({"schedule": {"irl_iterations": 500}}))
+    records = [
+        {"event": "learner", "method": "ml_irl", "iteration": i, "agent_true_return": [i, 3 * i]}
+        for i in (1, 2)
+    ]
+    lines = [json.dumps(r) for r in records] + ['{"event": "learner", "iter']  # cut by a kill
+    (cell / "metrics.jsonl").write_text("\n".join(lines))
+    assert last_return(cell) == "ml_irl iteration 2/500: agent 4.0"

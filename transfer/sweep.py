@@ -398,6 +398,8 @@ def last_return(folder: Path) -> str:
         return f"{results['headline']}: {summary['method_mean']:.1f} ({summary['ratio']:.2f} of the ground truth)"
     if not metrics.exists():
         return ""
+    config = folder / "config.json"
+    total = storage.read_json(config)["schedule"]["irl_iterations"] if config.exists() else "?"
     last = ""
     for line in metrics.read_text().splitlines():
         try:
@@ -412,7 +414,7 @@ def last_return(folder: Path) -> str:
             and not last.startswith("2")
         ):
             returns = record["agent_true_return"]
-            last = f"{record['method']} iteration {record['iteration']}: agent {sum(returns) / len(returns):.1f}"
+            last = f"{record['method']} iteration {record['iteration']}/{total}: agent {sum(returns) / len(returns):.1f}"
     return last
 
 
