@@ -80,8 +80,27 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
     rows = run_rows(data)
     assert [r.readout for r in rows] == ["ML-IRL agent", "SAC retrained on the learned reward"]
     assert rows[0].changes == "defaults"
+    assert all(r.kendall_tau == pytest.approx(0.75) for r in rows)  # one reward, both read-outs
     text = markdown([row, *rows])
     assert text.count("\n") == 4 and "**0.65**" in text and "0.25 (seed 2)" in text
+    # Read-outs of one learning run: a row each, the same settings; the agreement scored the
+    # headline's rewards only.
+    readouts = fake_run(
+        tmp_path / "readouts",
+        "reward_transfer",
+        {
+            "2_sac_standardized_reward": [300, 350, 100],
+            "3_sac_true_reward": [400, 350, 400],
+            "4_sac_oracle_reward": [400, 350, 400],
+        },
+    )
+    config = json.loads((readouts / "config.json").read_text())
+    config["readouts"], config["learner"]["average_window"] = ["standardized", "oracle"], 3
+    (readouts / "config.json").write_text(json.dumps(config))
+    first, oracle = run_rows(readouts)
+    assert first.readout == "SAC on the standardized learned reward" and first.changes == "defaults"
+    assert oracle.changes == "defaults" and oracle.summary.ratio == pytest.approx(1.0)
+    assert first.kendall_tau == pytest.approx(0.75) and oracle.kendall_tau is None
 
 
 def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
@@ -156,7 +175,7 @@ def test_budget_comparison_pairs_a_settings_quick_and_paper_ratios_seed_by_seed(
     cells = [c.strip() for c in table[2].split("|")]
     assert cells[4] == "1,2,3" and cells[5] == "0.75" and cells[6] == "0.85"  # on shared seeds
     assert cells[7] == "0.50->0.60 0.75->0.85 1.00->1.10"
-    assert cells[8].startswith("+0.10") and cells[9] == "+1.00"
+    assert cells[8] == "+0.10 [+0.10, +0.10]" and cells[9] == "+1.00"
     assert "No setting was run at both" in budget_comparison(run_rows(quick))
     result = subprocess.run(
         [sys.executable, "-m", "transfer.table", str(quick), str(paper), "--budgets"],

@@ -132,6 +132,7 @@ def budget_agreement(
     d = b - a
     interval = spearman = None
     if len(d) >= MIN_SEEDS_FOR_INTERVAL:
+        interval = (float(d[0]), float(d[0]))  # every resample of one value is that value
         if not np.allclose(d, d[0]):
             result = stats.bootstrap(
                 (d,),

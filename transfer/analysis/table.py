@@ -28,6 +28,7 @@ NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
 NOT_LEARNING = {
     "readouts",
     "retrain",
+    "learner.average_window",
     "schedule.irl_record_every",
     "schedule.irl_checkpoint_every",
     "schedule.curve_episodes",
@@ -53,7 +54,8 @@ class Row:
     summary: RatioSummary
     """deterministic policy, final evaluation"""
     kendall_tau: float | None
-    """mean rank agreement of the learned rewards with the true return (``transfer.agreement``)"""
+    """mean rank agreement of the learned rewards with the true return (``transfer.agreement``;
+    None for a read-out whose rewards it did not score)"""
     commit: str | None
 
 
@@ -118,9 +120,13 @@ def run_rows(run_dir: Path) -> list[Row]:
     results = run_dir / "results.json"
     commit = storage.read_json(results).get("project_commit") if results.is_file() else None
     rows = []
-    for stage, label in readouts(config["kind"], config["method"], config["readouts"]).items():
+    labels = readouts(config["kind"], config["method"], config["readouts"])
+    for number, (stage, label) in enumerate(labels.items()):
         if stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
+        # transfer.agreement scores the headline's rewards: every data-transfer read-out's,
+        # only the first read-out's of a reward transfer
+        scored = taus and (config["kind"] == "data_transfer" or number == 0)
         final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
         rows.append(
             Row(
@@ -130,7 +136,7 @@ def run_rows(run_dir: Path) -> list[Row]:
                 changes=changes(config),
                 readout=label,
                 summary=ratio_summary(config["seeds"], final, ground_truth),
-                kendall_tau=float(np.mean(taus)) if taus else None,
+                kendall_tau=float(np.mean(taus)) if scored else None,
                 commit=commit,
             )
         )

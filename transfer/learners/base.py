@@ -20,7 +20,8 @@ Read-outs (``READOUTS``): one training run keeps every candidate reward a user m
 that they are compared on the very same run (a paired comparison, at the cost of one run):
 
     last          theta_K, the final iteration's reward;
-    average       the mean of theta_k over the last ``average_window`` iterations;
+    average       the mean of theta_k over the last ``average_window`` of the ``iterations``
+                  (until the window starts, theta_k itself);
     standardized  theta_K's r' = (r - m) / s, m and s over the last gradient's expert and agent
                   states: a learned reward has no scale of its own, and the learner that reuses
                   it is not scale-invariant;
