@@ -21,7 +21,8 @@ import torch
 
 from envs.ant import TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
-from rewards.registry import Registry
+from rewards.registry import Registry, load_folder
+from transfer.analysis.agreement import REWARD_COPIES
 from transfer.cli import run
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.recording.mcap_files import read_demonstrations
@@ -70,11 +71,15 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
     assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    refs = json.loads((run_dir / "rewards.json").read_text())["rewards"]
-    for ref in refs:  # the learned rewards are in the registry, intact
+    exported = json.loads((run_dir / "rewards.json").read_text())
+    for ref in exported["rewards"]:  # the learned rewards are in the registry, intact
         metadata = Registry().load(ref).metadata
         assert metadata["algorithm"] == method
         assert metadata["config"]["demonstrations"]["episodes"] == 1  # --demo-episodes' default
+    for ref in (ref for refs in exported["readouts"].values() for ref in refs):
+        copy = load_folder(run_dir / REWARD_COPIES / ref.split("@")[0])  # and in the run folder
+        assert copy.ref == ref and copy.metadata == Registry().load(ref).metadata
+    assert not list((run_dir / REWARD_COPIES).glob(".*"))  # no partial copy left behind
     lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert any(line.get("event") == "learner" and line["method"] == method for line in lines)
     assert any(line.get("event") == "evaluation" for line in lines)
@@ -138,16 +143,14 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     ]
     assert all(len(p["learned_returns"]) == 2 for p in agreement["policies"])
     assert "## Reward agreement" in (tmp_path / "run" / "report.md").read_text()
-    # A copy without checkpoints, holding its rewards as files (as results/ does), scores the same
-    # with an empty registry.
+    # A copy without checkpoints, holding its rewards as files (the run copied them in), scores
+    # the same with an empty registry.
     copy = tmp_path / "copy"
     shutil.copytree(
         tmp_path / "run",
         copy,
         ignore=shutil.ignore_patterns("checkpoints", "*.rrd", "*.mcap", "agreement.*"),
     )
-    for ref in agreement["rewards"]:
-        Registry().export(ref, copy / "rewards" / ref.split("@")[0])
     empty = {**registry_env, "TRANSFER_REWARDS_DIR": str(tmp_path / "empty")}
     rescored = command("transfer.agreement", str(copy), "--episodes", "2", env=empty)
     assert rescored.returncode == 0, rescored.stderr

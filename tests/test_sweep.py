@@ -178,7 +178,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         assert (run_dir / "results.json").is_file()
         # finished: self-contained (its reward as a file) and small (no checkpoints, no recordings)
         assert (
-            run_dir / "rewards" / "data_transfer-DisabledAnt-v0-seed0" / "reward.json"
+            run_dir / "reward_artifacts" / "data_transfer-DisabledAnt-v0-seed0" / "reward.json"
         ).is_file()
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()

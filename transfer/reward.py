@@ -29,6 +29,7 @@ from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
 from transfer.experiments.stages import (
     ground_truth,
+    keep_rewards,
     learner_stage,
     load_rewards,
     train_and_evaluate,
@@ -69,6 +70,7 @@ def main(args) -> int:
     if config.reward:
         refs = config.reward if isinstance(config.reward, list) else [config.reward]
         refs = refs * len(config.seeds) if len(refs) == 1 else refs
+        keep_rewards(run_dir, refs)
         method = f"registry reward(s) {', '.join(refs)}"
     else:
         if config.learner.reward_inputs != "state":

@@ -289,20 +289,11 @@ def run_cell(folder: str, command: list[str]) -> int:
 
 
 def finalize(folder: Path) -> None:
-    """Make a finished cell self-contained and small: its learned rewards copied in as artifact
-    folders (``rewards/NAME``, read by ``transfer.agreement`` without the registry), its metrics
-    log compressed, checkpoints, recordings and heatmap streams removed (its final policies stay
-    in ``stages/*/policies``)."""
+    """Make a finished cell small: checkpoints, recordings and heatmap streams removed, its
+    metrics log compressed (its final policies stay in ``stages/*/policies``, its learned rewards
+    in ``reward_artifacts/NAME``, where the pipeline copied them)."""
     import shutil
 
-    from rewards.registry import Registry
-
-    exported = folder / "rewards.json"  # none where a run learned no reward (BC, --reward)
-    refs = storage.read_json(exported)["readouts"] if exported.exists() else {}
-    for ref in dict.fromkeys(ref for readout in refs.values() for ref in readout):
-        target = folder / "rewards" / ref.split("@")[0]
-        if not target.exists():
-            Registry().export(ref, target)
     for stage in (folder / "stages").glob("*"):
         shutil.rmtree(stage / "checkpoints", ignore_errors=True)
         shutil.rmtree(stage / "samples", ignore_errors=True)

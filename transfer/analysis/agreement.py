@@ -104,8 +104,13 @@ def kendall_tau(x: Sequence[float], y: Sequence[float]) -> float:
 
 
 # ---------------------------------------------------------------------------------- run folders
+#: Where a run folder keeps copies of the registry rewards it used, one artifact folder per name
+#: (not ``rewards/``: a folder of that name in the working directory would shadow the package).
+REWARD_COPIES = "reward_artifacts"
+
+
 def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
-    """A run's learned rewards: the copies in ``RUN_DIR/rewards/NAME`` when the folder has them
+    """A run's learned rewards: the copies in ``RUN_DIR/reward_artifacts/NAME`` when the folder has them
     (as in ``results/``), else the registry references of ``rewards.json`` or of ``--reward``."""
     if (run_dir / "rewards.json").exists():
         refs = storage.read_json(run_dir / "rewards.json")["rewards"]
@@ -116,7 +121,7 @@ def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
     registry, loaded = Registry(), []
     for ref in refs:
         name, _, version = ref.partition("@")
-        copy = run_dir / "rewards" / name
+        copy = run_dir / REWARD_COPIES / name
         try:
             artifact = load_folder(copy) if copy.is_dir() else registry.load(ref)
         except (RegistryError, storage.CorruptFileError) as error:

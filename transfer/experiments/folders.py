@@ -3,7 +3,8 @@
 A run folder holds ``config.json`` (the resolved configuration), ``commands.json`` (the command
 that started it, then each that resumed it), ``metrics.jsonl``,
 ``stages/*`` (checkpoints, the final policies in ``policies/`` and one ``done.json`` per finished
-stage), ``rewards.json`` (registry references of the learned rewards), ``results.json``,
+stage), ``rewards.json`` (registry references of the learned rewards, each read-out's),
+``reward_artifacts/NAME`` (copies of those rewards, so that the folder stands alone), ``results.json``,
 ``report.md``, ``agreement.json`` (``transfer.agreement``) and ``curves.png``. Every
 stage checkpoints as it goes and is skipped once done, so ``--resume RUN_DIR`` continues a run
 killed at any moment without redoing finished work.

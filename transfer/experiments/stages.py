@@ -27,7 +27,7 @@ from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
-from transfer.analysis.agreement import save_policies
+from transfer.analysis.agreement import REWARD_COPIES, save_policies
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, RECORD_SEED, Demonstrations, evaluate
 from transfer.experiments.config import ExperimentError
@@ -320,6 +320,7 @@ def learner_stage(
             {"registry": str(registry.root), "rewards": refs[cfg.readouts[0]], "readouts": refs},
         )
     document = storage.read_json(exported)
+    keep_rewards(run.dir, [ref for refs in document["readouts"].values() for ref in refs])
     run.say(
         f"{stage}: learned rewards exported to the registry as {', '.join(document['rewards'])}"
     )
@@ -367,6 +368,22 @@ def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learn
             )
 
     return log
+
+
+def keep_rewards(run_dir: Path, refs: list[str]) -> None:
+    """Copies of the registry rewards ``refs`` in ``run_dir/reward_artifacts/NAME`` (skipping those already
+    there), so that a run folder is read without the registry it was made with (``transfer.
+    agreement``, ``transfer.inspect``, a colleague's checkout). Each copy appears whole or not at
+    all: written beside its place, then renamed."""
+    registry = Registry()
+    for ref in dict.fromkeys(refs):
+        copy = run_dir / REWARD_COPIES / ref.split("@")[0]
+        if copy.is_dir():
+            continue
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        partial = Path(tempfile.mkdtemp(dir=copy.parent, prefix=f".{copy.name}-"))
+        registry.export(ref, partial)
+        os.replace(partial, copy)
 
 
 def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:
