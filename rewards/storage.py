@@ -3,6 +3,10 @@
 Nothing here unpickles. A tensor file is a safetensors file whose header carries a JSON
 document; loading checks the sha256 when one is expected and turns every kind of damage
 (truncation, tampering, a foreign file) into one clear ``CorruptFileError``.
+
+Large arrays (replay buffers: GBs) go through ``save_arrays`` and ``load_arrays_into``, which
+write and read the same format row by row, hashing as they go: memory stays at the arrays' own
+size, where building the file in memory (``save_tensors``) would need two more copies of it.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
@@ -101,3 +106,103 @@ def load_tensors(
             f"{path}: sha256 mismatch (file changed or truncated since it was written)"
         )
     return tensors_from_bytes(data, str(path))
+
+
+#: safetensors' names of the numpy dtypes that ``save_arrays`` writes.
+_DTYPES = {np.dtype(np.float32): "F32", np.dtype(np.float64): "F64", np.dtype(np.int64): "I64"}
+_CHUNK = 1 << 20  # bytes hashed per read when checking a file
+
+
+def _rows(array: np.ndarray):
+    """C-order pieces of ``array`` without copying it whole: the array itself when contiguous,
+    else its rows (e.g. of ``buffer[:, :size]``, a prefix of each member's block), recursively."""
+    if array.flags.c_contiguous:
+        yield memoryview(array).cast("B")
+    else:
+        for row in array:
+            yield from _rows(row)
+
+
+def save_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
+    """Atomically write ``arrays`` as a safetensors file (``meta`` in its header, as
+    ``save_tensors`` does), streamed from the arrays without copying them; returns its sha256."""
+    path = Path(path)
+    header, offset = {}, 0
+    for name in sorted(arrays):
+        array = arrays[name]
+        if array.dtype not in _DTYPES:
+            raise ValueError(f"{name}: cannot store dtype {array.dtype}")
+        header[name] = {
+            "dtype": _DTYPES[array.dtype],
+            "shape": list(array.shape),
+            "data_offsets": [offset, offset + array.nbytes],
+        }
+        offset += array.nbytes
+    header["__metadata__"] = {_META_KEY: json.dumps(meta, sort_keys=True)}
+    encoded = json.dumps(header, separators=(",", ":")).encode()
+    encoded += b" " * (-len(encoded) % 8)  # data 8-byte aligned, as safetensors writes it
+    digest = hashlib.sha256()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as file:
+            for piece in (struct.pack("<Q", len(encoded)), encoded):
+                digest.update(piece)
+                file.write(piece)
+            for name in sorted(arrays):
+                for piece in _rows(arrays[name]):
+                    digest.update(piece)
+                    file.write(piece)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return digest.hexdigest()
+
+
+def load_arrays_into(path: Path, sha256: str | None, destinations) -> dict[str, Any]:
+    """Read a safetensors file (``save_arrays``'s, or any) straight into existing arrays:
+    ``destinations(meta)`` returns, from the header's JSON document, the array to fill for each
+    stored name (views, e.g. ``buffer[:, :size]``); their shapes and dtypes must match the
+    file's. Checks the sha256 first when given (by chunks); returns the document."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as file:
+            if sha256 is not None:
+                digest, chunk = hashlib.sha256(), bytearray(_CHUNK)
+                while read := file.readinto(chunk):
+                    digest.update(memoryview(chunk)[:read])
+                if digest.hexdigest() != sha256:
+                    raise CorruptFileError(
+                        f"{path}: sha256 mismatch (file changed or truncated since it was written)"
+                    )
+                file.seek(0)
+            (length,) = struct.unpack("<Q", file.read(8))
+            header = json.loads(file.read(length))
+            meta = json.loads(header.pop("__metadata__", {}).get(_META_KEY, "{}"))
+            start = 8 + length
+            targets = destinations(meta)
+            if set(targets) != set(header):
+                raise ValueError(f"holds {sorted(header)}, expected {sorted(targets)}")
+            for name, target in targets.items():
+                entry = header[name]
+                begin, end = entry["data_offsets"]
+                if (
+                    _DTYPES.get(target.dtype) != entry["dtype"]
+                    or list(target.shape) != entry["shape"]
+                    or end - begin != target.nbytes
+                ):
+                    raise ValueError(f"{name}: {entry['dtype']} {entry['shape']} does not fit")
+                file.seek(start + begin)
+                for piece in _rows(target):
+                    if file.readinto(piece) != len(piece):
+                        raise ValueError(f"{name}: the file ends inside it")
+    except CorruptFileError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, struct.error) as error:
+        raise CorruptFileError(
+            f"{path}: not a valid safetensors file ({type(error).__name__}: {error})"
+        ) from None
+    return meta

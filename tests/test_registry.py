@@ -257,3 +257,78 @@ def test_bad_names_are_refused(tmp_path) -> None:
     with pytest.raises(RegistryError, match="bad reward name"):
         save(Registry(tmp_path), name="../escape")
     assert not Path(tmp_path, "..", "escape").exists()
+
+
+def test_streamed_arrays_are_a_safetensors_file_read_back_bit_for_bit(tmp_path) -> None:
+    import hashlib
+
+    from safetensors.numpy import load_file
+
+    from rewards import storage
+
+    rng = np.random.default_rng(0)
+    block = rng.standard_normal((3, 50, 4)).astype(np.float32)
+    arrays = {"prefix": block[:, :20], "whole": rng.standard_normal(7), "ints": np.arange(5)}
+    sha = storage.save_arrays(tmp_path / "a.safetensors", arrays, {"size": 20})
+    assert sha == hashlib.sha256((tmp_path / "a.safetensors").read_bytes()).hexdigest()
+    library = load_file(tmp_path / "a.safetensors")  # the format's own reader agrees
+    for name, array in arrays.items():
+        np.testing.assert_array_equal(library[name], array)
+    target = np.zeros((3, 50, 4), dtype=np.float32)
+    filled = {"whole": np.zeros(7), "ints": np.zeros(5, dtype=np.int64)}
+
+    def destinations(meta):
+        return {"prefix": target[:, : meta["size"]], **filled}
+
+    assert storage.load_arrays_into(tmp_path / "a.safetensors", sha, destinations) == {"size": 20}
+    np.testing.assert_array_equal(target[:, :20], block[:, :20])
+    assert not target[:, 20:].any()  # the rest of each member's block untouched
+    np.testing.assert_array_equal(filled["whole"], arrays["whole"])
+    # A file the safetensors library wrote (``save_tensors``) reads the same way.
+    tensors = {"prefix": torch.from_numpy(np.ascontiguousarray(block[:, :20]))}
+    sha = storage.save_tensors(tmp_path / "b.safetensors", tensors, {"size": 20})
+    target[:] = 0
+    storage.load_arrays_into(
+        tmp_path / "b.safetensors", sha, lambda meta: {"prefix": target[:, : meta["size"]]}
+    )
+    np.testing.assert_array_equal(target[:, :20], block[:, :20])
+    # Damage, a wrong hash or a destination of another shape: one clear error, never a crash.
+    data = (tmp_path / "a.safetensors").read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) - 9])
+    for path, expected, where in (
+        (tmp_path / "a.safetensors", "0" * 64, destinations),
+        (tmp_path / "cut.safetensors", None, destinations),
+        (tmp_path / "a.safetensors", None, lambda meta: {**filled, "prefix": target[:, :19]}),
+    ):
+        with pytest.raises(storage.CorruptFileError, match=str(path.name)):
+            storage.load_arrays_into(path, expected, where)
+
+
+def test_a_replay_buffer_checkpoint_makes_no_copy_of_the_buffer(tmp_path) -> None:
+    import tracemalloc
+
+    from transfer.rl.buffers import ReplayBuffer
+
+    buffer = ReplayBuffer(members=2, capacity=40_000, obs_dim=111, act_dim=8)  # 72 MB
+    rng = np.random.default_rng(1)
+    for _ in range(30_000):  # three quarters full: each member's filled part is a prefix
+        buffer.add(
+            *(np.ones((2, d), np.float32) for d in (111, 8)),
+            rng.random(2),
+            np.ones((2, 111), np.float32),
+            np.zeros(2),
+        )
+    tracemalloc.start()
+    sha = buffer.save(tmp_path / "buffer.safetensors")
+    _, saving = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    loaded = ReplayBuffer(members=2, capacity=40_000, obs_dim=111, act_dim=8)
+    before, _ = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
+    loaded.load(tmp_path / "buffer.safetensors", sha)
+    loading = tracemalloc.get_traced_memory()[1] - before
+    tracemalloc.stop()
+    assert saving < 4e6 and loading < 4e6, (saving, loading)  # the filled part is 54 MB
+    for name, array in buffer.state_dict().items():
+        np.testing.assert_array_equal(loaded.state_dict()[name], array)
+    assert (loaded.position, loaded.size) == (buffer.position, buffer.size)

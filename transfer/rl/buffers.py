@@ -142,15 +142,16 @@ class ReplayBuffer:
         return {name: getattr(self, name)[:, : self.size] for name in FIELDS}
 
     def save(self, path: Path) -> str:
-        """Write the filled part; returns the file's sha256."""
-        tensors = {
-            k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.state_dict().items()
-        }
-        return storage.save_tensors(path, tensors, {"position": self.position, "size": self.size})
+        """Write the filled part, streamed (no copy of GBs); returns the file's sha256."""
+        return storage.save_arrays(
+            path, self.state_dict(), {"position": self.position, "size": self.size}
+        )
 
     def load(self, path: Path, sha256: str | None = None) -> None:
-        tensors, meta = storage.load_tensors(path, sha256)
-        size = int(meta["size"])
-        for name in FIELDS:
-            getattr(self, name)[:, :size] = tensors[name].numpy()
-        self.position, self.size = int(meta["position"]), size
+        """Read ``save``'s file straight into this buffer's arrays."""
+        meta = storage.load_arrays_into(
+            path,
+            sha256,
+            lambda meta: {name: getattr(self, name)[:, : int(meta["size"])] for name in FIELDS},
+        )
+        self.position, self.size = int(meta["position"]), int(meta["size"])
