@@ -12,10 +12,12 @@ size, where building the file in memory (``save_tensors``) would need two more c
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 import struct
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -35,20 +37,30 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` so that ``path`` holds either its old content or all of the new one."""
+def atomic_write_pieces(path: Path, pieces: Iterable[bytes | memoryview]) -> str:
+    """Write the concatenated ``pieces`` so that ``path`` holds either its old content or all of
+    the new one; returns the new content's sha256 (computed as it is written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    digest = hashlib.sha256()
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as file:
-            file.write(data)
+            for piece in pieces:
+                digest.update(piece)
+                file.write(piece)
             file.flush()
             os.fsync(file.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return digest.hexdigest()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` so that ``path`` holds either its old content or all of the new one."""
+    atomic_write_pieces(path, [data])
 
 
 def atomic_write_json(path: Path, document: Any) -> None:
@@ -88,9 +100,7 @@ def save_tensors(
     path: Path, tensors: dict[str, torch.Tensor], meta: dict[str, Any] | None = None
 ) -> str:
     """Atomically write a safetensors file; returns its sha256."""
-    data = tensors_to_bytes(tensors, meta)
-    atomic_write_bytes(path, data)
-    return sha256_bytes(data)
+    return atomic_write_pieces(path, [tensors_to_bytes(tensors, meta)])
 
 
 def load_tensors(
@@ -141,25 +151,10 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any])
     header["__metadata__"] = {_META_KEY: json.dumps(meta, sort_keys=True)}
     encoded = json.dumps(header, separators=(",", ":")).encode()
     encoded += b" " * (-len(encoded) % 8)  # data 8-byte aligned, as safetensors writes it
-    digest = hashlib.sha256()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as file:
-            for piece in (struct.pack("<Q", len(encoded)), encoded):
-                digest.update(piece)
-                file.write(piece)
-            for name in sorted(arrays):
-                for piece in _rows(arrays[name]):
-                    digest.update(piece)
-                    file.write(piece)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return digest.hexdigest()
+    data = (piece for name in sorted(arrays) for piece in _rows(arrays[name]))
+    return atomic_write_pieces(
+        path, itertools.chain((struct.pack("<Q", len(encoded)), encoded), data)
+    )
 
 
 def load_arrays_into(path: Path, sha256: str | None, destinations) -> dict[str, Any]:
