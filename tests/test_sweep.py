@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from transfer.sweep import SweepError, parse_spec
+from transfer.experiments.sweeps import SweepError, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -279,7 +279,7 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
 def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_return(
     tmp_path,
 ) -> None:
-    from transfer.sweep import last_return
+    from transfer.experiments.sweeps import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()

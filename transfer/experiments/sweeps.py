@@ -1,0 +1,467 @@
+"""Sweeps as a library: a spec expanded to cells (one pipeline command each), a sweep folder,
+its cells run as Ray tasks, their state, and the sweep's tables (``transfer.sweep`` is the
+command line over it; see its docstring for the spec's format).
+
+Every cell is a run folder ``DIR/cells/NAME`` made by the pipelines' own command (recorded in
+``DIR/sweep.json``), so the cells share the ground-truth baselines in ``DIR/cells/baselines``.
+A finished cell keeps what its tables and agreement need (configuration, results, report, final
+policies, the rewards it used) and drops its checkpoints and recordings. Cells run as Ray tasks
+of one CPU each, on a local instance or a cluster; a cell's process dies with the Ray worker
+that runs it, so a kill -9 of the driver or of a worker loses at most the work since that cell's
+last checkpoint.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import itertools
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rewards import storage
+from transfer.errors import TransferError
+
+EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
+SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
+
+
+class SweepError(TransferError):
+    """A spec or a sweep folder that cannot be run."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep."""
+
+    name: str
+    experiment: str
+    variant: str
+    seeds: tuple[int, ...]
+    overrides: dict[str, Any]
+
+    def command(self, folder: Path, budget: str) -> list[str]:
+        """The pipeline command that starts this cell's run in ``folder``."""
+        sets = [
+            arg
+            for key, value in self.overrides.items()
+            for arg in ("--set", f"{key}={encode(value)}")
+        ]
+        return [
+            sys.executable,
+            "-m",
+            EXPERIMENTS[self.experiment],
+            "--seeds",
+            *map(str, self.seeds),
+            "--budget",
+            budget,
+            *sets,
+            "--out",
+            str(folder),
+            "--no-progress",
+        ]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed spec: what to run."""
+
+    experiments: list[str]
+    budget: str
+    seeds: list[int]
+    population: bool = False
+    """all seeds of a setting in one run (one process) instead of a run per seed"""
+    common: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    variants: list[dict[str, Any]] = field(default_factory=list)
+
+    def settings(self) -> list[tuple[str, dict[str, Any], list[str]]]:
+        """(name, overrides, experiments) of every setting: each variant (or none) with each grid
+        point, run in the sweep's experiments or in those its variant names."""
+        keys = list(self.grid)
+        points = [
+            dict(zip(keys, values, strict=True))
+            for values in itertools.product(*self.grid.values())
+        ]
+        variants = self.variants or [{"name": "", "set": {}}]
+        settings = []
+        for variant in variants:
+            experiments = [
+                e for e in self.experiments if e in variant.get("experiments", self.experiments)
+            ]
+            for point in points:
+                parts = [variant["name"]] if variant["name"] else []
+                parts += [f"{key.split('.')[-1]}={encode(value)}" for key, value in point.items()]
+                name = safe("_".join(parts) or "defaults")
+                settings.append((name, {**self.common, **variant["set"], **point}, experiments))
+        return settings
+
+    def cells(self) -> list[Cell]:
+        groups = [tuple(self.seeds)] if self.population else [(seed,) for seed in self.seeds]
+        cells = [
+            Cell(f"{experiment}-{name}-{seed_label(seeds)}", experiment, name, seeds, overrides)
+            for name, overrides, experiments in self.settings()
+            for experiment in experiments
+            for seeds in groups
+        ]
+        names = [c.name for c in cells]
+        if len(set(names)) != len(names):
+            raise SweepError("two settings of the sweep get the same name: name its variants apart")
+        return cells
+
+
+def seed_label(seeds: tuple[int, ...]) -> str:
+    return f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "+".join(map(str, seeds))
+
+
+def encode(value: Any) -> str:
+    """A setting's value as ``--set`` reads it (JSON, bare strings as they are)."""
+    return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+
+
+def safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=,+-]", "_", name)[:120]
+
+
+def parse_spec(document: dict[str, Any]) -> Sweep:
+    """A ``Sweep`` from a spec document, every setting checked against the pipelines' config."""
+    if unknown := set(document) - SPEC_KEYS:
+        raise SweepError(f"unknown spec keys {sorted(unknown)}; a spec has {sorted(SPEC_KEYS)}")
+    experiments = document.get("experiments", ["reward"])
+    if not experiments or set(experiments) - set(EXPERIMENTS):
+        raise SweepError(f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}")
+    from transfer.experiments.config import BUDGETS, TUNING_SEEDS
+
+    budget = document.get("budget", "quick")
+    if budget not in BUDGETS:
+        raise SweepError(f"budget must be one of {sorted(BUDGETS)}, got {budget!r}")
+    seeds = document.get("seeds", list(TUNING_SEEDS))
+    if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) for s in seeds):
+        raise SweepError(f"seeds must be distinct integers, got {seeds}")
+    population = document.get("population", False)
+    if not isinstance(population, bool):
+        raise SweepError(f"population is true or false, got {population!r}")
+    grid = document.get("grid", {})
+    if not all(isinstance(v, list) and v for v in grid.values()):
+        raise SweepError("every grid entry is a non-empty list of values")
+    variants = document.get("variants", [])
+    for variant in variants:
+        if (
+            not {"name", "set"} <= set(variant) <= {"name", "set", "experiments"}
+            or not variant["name"]
+        ):
+            raise SweepError(
+                "every variant has a name, a set of settings and optionally its experiments, nothing else"
+            )
+        if not set(variant.get("experiments", experiments)) <= set(experiments):
+            raise SweepError(
+                f"variant {variant['name']}: its experiments must be some of {experiments}"
+            )
+    sweep = Sweep(
+        list(experiments), budget, list(seeds), population, document.get("set", {}), grid, variants
+    )
+    for _, overrides, _ in sweep.settings():
+        check_overrides(overrides, budget)
+    return sweep
+
+
+def check_overrides(overrides: dict[str, Any], budget: str) -> None:
+    """Apply the settings to a default config, as the pipelines will, so that a typo fails now."""
+    from transfer.experiments.config import SCHEDULED, ConfigError, apply_override, default_config
+
+    config = default_config("reward_transfer", budget)
+    for key, value in overrides.items():
+        if key in SCHEDULED:
+            raise SweepError(f"setting {key}: the schedule decides it; set {SCHEDULED[key]}")
+        try:
+            apply_override(config, key, encode(value))
+        except ConfigError as error:
+            raise SweepError(str(error).replace("--set ", "setting ")) from None
+
+
+# ---------------------------------------------------------------------------------- sweep folder
+def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
+    """Write ``sweep.json`` (or check that the folder holds this very sweep); returns its cells."""
+    cells = sweep.cells()
+    document = {
+        "sweep": asdict(sweep),
+        "cells": [
+            {**asdict(c), "command": c.command(folder / "cells" / c.name, sweep.budget)[1:]}
+            for c in cells
+        ],
+    }
+    path = folder / "sweep.json"
+    if path.exists():
+        previous = storage.read_json(path)
+        if previous.get("sweep") != document["sweep"]:
+            raise SweepError(f"{folder} holds another sweep; run this one in another folder")
+    else:
+        (folder / "cells").mkdir(parents=True, exist_ok=True)
+        storage.atomic_write_json(path, document)
+    return cells
+
+
+def load(folder: Path) -> tuple[Sweep, list[Cell]]:
+    path = Path(folder) / "sweep.json"
+    if not path.is_file():
+        raise SweepError(f"{folder}: not a sweep folder (no sweep.json)")
+    document = storage.read_json(path)
+    sweep = Sweep(**document["sweep"])
+    return sweep, sweep.cells()
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGKILL when the process that started it dies (Linux), so that a killed
+    Ray worker or driver leaves no orphaned run writing into the cell's folder."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_cell(folder: str, command: list[str]) -> int:
+    """Run (or resume) one cell's pipeline command; its exit code, 0 at once when finished.
+    Executed by a Ray worker; a lock on ``NAME.lock`` keeps two workers off one cell."""
+    folder_path = Path(folder)
+    with open(f"{folder}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return 75  # another worker holds it: EX_TEMPFAIL
+        if (folder_path / "results.json").exists():
+            return 0
+        if (folder_path / "config.json").exists():
+            command = [sys.executable, "-m", command[2], "--resume", folder, "--no-progress"]
+        else:
+            command = [sys.executable, *command[1:]]
+        with open(f"{folder}.log", "a") as log:
+            code = subprocess.run(
+                command,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                preexec_fn=_die_with_parent,
+                check=False,
+            ).returncode
+        failed = Path(f"{folder}.failed")
+        if code:
+            failed.write_text(f"exit code {code}; see {folder}.log\n")
+        else:
+            failed.unlink(missing_ok=True)
+            finalize(folder_path)
+        return code
+
+
+def finalize(folder: Path) -> None:
+    """Make a finished cell small: checkpoints, recordings and heatmap streams removed, its
+    metrics log compressed (its final policies stay in ``stages/*/policies``, its learned rewards
+    in ``reward_artifacts/NAME``, where the pipeline copied them)."""
+    import shutil
+
+    for stage in (folder / "stages").glob("*"):
+        shutil.rmtree(stage / "checkpoints", ignore_errors=True)
+        shutil.rmtree(stage / "samples", ignore_errors=True)
+        for stream in (*stage.glob("*.mcap"), *stage.glob("*.rrd")):
+            stream.unlink()
+    metrics = folder / "metrics.jsonl"
+    if metrics.exists():  # kept, compressed: about a fifth of the size
+        import gzip
+
+        with open(metrics, "rb") as source, gzip.open(f"{metrics}.gz", "wb") as target:
+            shutil.copyfileobj(source, target)
+        metrics.unlink()
+
+
+def execute(
+    folder: Path,
+    sweep: Sweep,
+    cells: list[Cell],
+    address: str | None,
+    parallel: int | None,
+    progress: bool,
+) -> dict[str, int]:
+    """Every unfinished cell as a Ray task; returns each cell's exit code."""
+    import ray
+    from tqdm import tqdm
+
+    todo = [c for c in cells if not (folder / "cells" / c.name / "results.json").exists()]
+    if not todo:
+        return {}
+    options = {"address": address} if address else {"num_cpus": parallel or os.cpu_count()}
+    # Workers of an existing cluster do not inherit this shell's environment: pass what matters.
+    passed = {
+        k: os.environ[k]
+        for k in ("TRANSFER_REWARDS_DIR", "XDG_DATA_HOME", "CXX")
+        if k in os.environ
+    }
+    ray.init(
+        **options,
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        runtime_env={"env_vars": passed},
+    )
+    try:
+        task = ray.remote(num_cpus=1, max_retries=3)(run_cell)
+        pending = {
+            task.remote(
+                str(folder / "cells" / c.name), c.command(folder / "cells" / c.name, sweep.budget)
+            ): c
+            for c in todo
+        }
+        codes = {}
+        with tqdm(
+            total=len(cells),
+            initial=len(cells) - len(todo),
+            unit="run",
+            desc="sweep",
+            disable=not progress,
+        ) as bar:
+            while pending:
+                (done,), _ = ray.wait(list(pending), num_returns=1)
+                cell = pending.pop(done)
+                codes[cell.name] = ray.get(done)
+                bar.update(1)
+                bar.set_postfix(failed=sum(1 for v in codes.values() if v))
+        return codes
+    finally:
+        ray.shutdown()
+
+
+# ---------------------------------------------------------------------------------- status, report
+def cell_state(folder: Path) -> str:
+    if (folder / "results.json").exists():
+        return "done"
+    lock = Path(f"{folder}.lock")
+    if lock.exists():
+        with open(lock) as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return "running"
+    if Path(f"{folder}.failed").exists():
+        return "failed"
+    return "started" if (folder / "config.json").exists() else "pending"
+
+
+def last_return(folder: Path) -> str:
+    """The last true return the cell's run logged: an evaluation, else ML-IRL's agent."""
+    metrics = folder / "metrics.jsonl"
+    if (folder / "results.json").exists():
+        results = storage.read_json(folder / "results.json")
+        summary = results["results"][results["headline"]]["deterministic"]
+        return f"{results['headline']}: {summary['method_mean']:.1f} ({summary['ratio']:.2f} of the ground truth)"
+    if not metrics.exists():
+        return ""
+    config = folder / "config.json"
+    total = storage.read_json(config)["schedule"]["irl_iterations"] if config.exists() else "?"
+    last = ""
+    for line in metrics.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:  # a line cut by a kill
+            continue
+        if record.get("event") == "evaluation":
+            last = f"{record.get('stage', '')} step {record['step']}: {sum(record['deterministic']) / len(record['deterministic']):.1f}"
+        elif (
+            record.get("event") == "learner"
+            and "agent_true_return" in record
+            and not last.startswith("2")
+        ):
+            returns = record["agent_true_return"]
+            last = f"{record['method']} iteration {record['iteration']}/{total}: agent {sum(returns) / len(returns):.1f}"
+    return last
+
+
+def status(folder: Path) -> str:
+    _, cells = load(folder)
+    states = {c.name: cell_state(folder / "cells" / c.name) for c in cells}
+    counts = {
+        s: list(states.values()).count(s)
+        for s in ("done", "running", "started", "failed", "pending")
+    }
+    lines = [", ".join(f"{n} {s}" for s, n in counts.items()), ""]
+    lines += [
+        f"{states[c.name]:8s} {c.name}  {last_return(folder / 'cells' / c.name)}" for c in cells
+    ]
+    return "\n".join(lines)
+
+
+def report(folder: Path) -> str:
+    """report.md (one table per experiment, a row per setting, seeds merged) and report.png."""
+    from transfer.analysis.table import group, markdown, run_rows
+
+    sweep, cells = load(folder)
+    finished = [c for c in cells if (folder / "cells" / c.name / "results.json").exists()]
+    lines = [
+        f"# Sweep {folder.name}",
+        "",
+        f"Budget `{sweep.budget}`, seeds {sweep.seeds}; {len(finished)} of "
+        f"{len(cells)} runs finished. Ratio = mean true return / mean of SAC on the true reward (same seeds); "
+        "95% CI: paired percentile bootstrap over seeds (scipy.stats.bootstrap).",
+        "",
+    ]
+    all_rows = []
+    for experiment in sweep.experiments:
+        rows = group(
+            [
+                row
+                for c in finished
+                if c.experiment == experiment
+                for row in run_rows(folder / "cells" / c.name)
+            ]
+        )
+        names = {c.name: c.variant for c in finished}
+        for row in rows:
+            row_name = row.run.split(" +")[0]
+            all_rows.append((names.get(row_name, row_name), row))
+        lines += [
+            f"## {experiment} transfer",
+            "",
+            markdown(rows) if rows else "(no finished run)",
+            "",
+        ]
+    (folder / "report.md").write_text("\n".join(lines))
+    if all_rows:
+        plot(folder / "report.png", all_rows)
+    return "\n".join(lines)
+
+
+def plot(path: Path, rows: list) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, ax = plt.subplots(figsize=(8, 0.45 * len(rows) + 1.2))
+    for i, (_, row) in enumerate(rows):
+        s = row.summary
+        low, high = s.interval or (s.ratio, s.ratio)
+        ax.errorbar(
+            s.ratio,
+            i,
+            xerr=[[s.ratio - low], [high - s.ratio]],
+            fmt="o",
+            color=f"C{i % 10}",
+            capsize=3,
+        )
+        ax.plot(s.per_seed, [i] * len(s.per_seed), "x", color=f"C{i % 10}", alpha=0.5)
+    ax.set_yticks(
+        range(len(rows)),
+        [f"{row.kind.split('_')[0]}: {v} ({row.readout})" for v, row in rows],
+        fontsize=7,
+    )
+    ax.axvline(1.0, color="grey", lw=0.8)
+    ax.set_xlabel("ratio to SAC on the true reward (o: mean with 95% CI, x: seeds)")
+    ax.invert_yaxis()
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+# ---------------------------------------------------------------------------------- command line
