@@ -226,6 +226,10 @@ def test_killed_sweep_resumes_its_runs_from_their_checkpoints(
         "smoke",
         "--seeds",
         "0",
+        "--set",  # a shorter destination SAC and final evaluation: the resume is what is tested
+        "schedule.transfer_steps=600",
+        "--set",
+        "schedule.eval_episodes=1",
         "--out",
         str(folder),
         "--address",
