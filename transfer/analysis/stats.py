@@ -64,6 +64,23 @@ def _ratio_of_means(method: np.ndarray, truth: np.ndarray, axis: int = -1) -> np
     return np.mean(method, axis=axis) / np.mean(truth, axis=axis)
 
 
+def _percentile_interval(data: tuple[np.ndarray, ...], statistic, seed: int) -> tuple[float, float]:
+    """The 95% percentile bootstrap interval of ``statistic`` over seeds (paired resampling:
+    every array in ``data`` is resampled at the same seeds)."""
+    result = stats.bootstrap(
+        data,
+        statistic,
+        paired=True,
+        vectorized=True,
+        confidence_level=CONFIDENCE,
+        n_resamples=RESAMPLES,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    low, high = result.confidence_interval
+    return float(low), float(high)
+
+
 def ratio_summary(
     seeds: Sequence[int], method: Sequence[float], ground_truth: Sequence[float], seed: int = 0
 ) -> RatioSummary:
@@ -74,18 +91,7 @@ def ratio_summary(
     per_seed = m / g
     interval = None
     if len(m) >= MIN_SEEDS_FOR_INTERVAL and not np.allclose(per_seed, per_seed[0]):
-        result = stats.bootstrap(
-            (m, g),
-            _ratio_of_means,
-            paired=True,
-            vectorized=True,
-            confidence_level=CONFIDENCE,
-            n_resamples=RESAMPLES,
-            method="percentile",
-            rng=np.random.default_rng(seed),
-        )
-        low, high = result.confidence_interval
-        interval = (float(low), float(high))
+        interval = _percentile_interval((m, g), _ratio_of_means, seed)
     worst = int(np.argmin(per_seed))
     return RatioSummary(
         seeds=[int(s) for s in seeds],
@@ -134,16 +140,7 @@ def budget_agreement(
     if len(d) >= MIN_SEEDS_FOR_INTERVAL:
         interval = (float(d[0]), float(d[0]))  # every resample of one value is that value
         if not np.allclose(d, d[0]):
-            result = stats.bootstrap(
-                (d,),
-                np.mean,
-                vectorized=True,
-                confidence_level=CONFIDENCE,
-                n_resamples=RESAMPLES,
-                method="percentile",
-                rng=np.random.default_rng(seed),
-            )
-            interval = tuple(float(x) for x in result.confidence_interval)
+            interval = _percentile_interval((d,), np.mean, seed)
         if np.ptp(a) > 0 and np.ptp(b) > 0:
             spearman = float(stats.spearmanr(a, b).statistic)
     return BudgetAgreement(
