@@ -72,27 +72,36 @@ def states(value: float, episodes: int = 2, steps: int = 200) -> torch.Tensor:
     return torch.stack((angle.cos(), angle.sin(), torch.zeros_like(angle)), -1)[None]
 
 
+def on_fixed_samples(learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor):
+    """Make ``learner.step()`` skip its SAC phase and draw the given states (N, E, T, obs_dim),
+    with zero actions and true rewards, as its agent and expert samples."""
+    act = learner.agent.act_dim
+    agent = (
+        agent_obs.numpy(),
+        np.zeros((*agent_obs.shape[:-1], act), np.float32),
+        np.zeros(agent_obs.shape[:-1], np.float32),
+    )
+    expert = (expert_obs.numpy(), np.zeros((*expert_obs.shape[:-1], act), np.float32))
+    learner.sac_phase = lambda: None
+    learner._agent_trajectories = learner._fresh_trajectories = lambda: agent
+    learner._expert_trajectories = lambda: expert
+    return learner
+
+
 def reward_gap_after_steps(
     learner, expert_obs: torch.Tensor, agent_obs: torch.Tensor, steps: int = 20
 ) -> tuple[float, float]:
-    """mean r(expert) - mean r(agent) before and after ``steps`` descent steps of the method's loss."""
+    """mean r(expert) - mean r(agent) before and after ``steps`` of ``learner.step()`` on these
+    states (its SAC phase skipped): the method's loss as its own iteration applies it."""
 
     def gap() -> float:
         with torch.no_grad():
             return float(learner.reward(expert_obs).mean() - learner.reward(agent_obs).mean())
 
     before = gap()
-    optimizers = [
-        learner.optimizer,
-        *([learner.extra_optimizer] if learner.extra_optimizer else []),
-    ]
+    on_fixed_samples(learner, expert_obs, agent_obs)
     for _ in range(steps):
-        loss, _ = learner.loss(hand_made_samples(learner, expert_obs, agent_obs))
-        for optimizer in optimizers:
-            optimizer.zero_grad()
-        loss.sum().backward()
-        for optimizer in optimizers:
-            optimizer.step()
+        learner.step()
     return before, gap()
 
 
@@ -105,12 +114,68 @@ def test_the_reward_step_raises_the_reward_of_expert_states_over_agent_states(
     assert after > before + 0.05, (before, after)
 
 
+@pytest.mark.parametrize("name", [n for n in sorted(METHODS) if METHODS[n].learns_reward])
+def test_an_iteration_takes_one_descent_step_of_the_methods_loss_on_every_network(
+    name, demos
+) -> None:
+    """``step()`` against the same descent done by hand on the same samples: the reward and
+    every extra network (AIRL's shaping, f-IRL's discriminator) move, and exactly as the loss's
+    gradient says."""
+    expert_obs, agent_obs = states(0.0).repeat(2, 1, 1, 1), states(2.5).repeat(2, 1, 1, 1)
+    stepped = on_fixed_samples(
+        METHODS[name](ENV, demos, [0, 1], cheap(name)), expert_obs, agent_obs
+    )
+    by_hand = METHODS[name](ENV, demos, [0, 1], cheap(name))
+
+    def networks(learner) -> list[torch.Tensor]:
+        extra = [p for net in learner.extra.values() for p in net.parameters]
+        return [p.detach().clone() for p in (*learner.net.parameters, *extra)]
+
+    initial = networks(by_hand)
+    assert all(torch.equal(a, b) for a, b in zip(initial, networks(stepped), strict=True))
+    stepped.step()
+    loss, _ = by_hand.loss(hand_made_samples(by_hand, expert_obs, agent_obs))
+    optimizers = [by_hand.optimizer, *([by_hand.extra_optimizer] if by_hand.extra else [])]
+    for optimizer in optimizers:
+        optimizer.zero_grad()
+    loss.sum().backward()
+    for optimizer in optimizers:
+        optimizer.step()
+    for before, after, expected in zip(initial, networks(stepped), networks(by_hand), strict=True):
+        assert not torch.equal(after, before)  # every network takes its step
+        torch.testing.assert_close(after, expected)
+
+
 def test_ml_irl_loss_is_mean_agent_return_minus_mean_expert_return(demos) -> None:
     learner = MLIRL(ENV, demos, [0], config())
     samples = hand_made_samples(learner, states(0.0), states(2.5))
     loss, _ = learner.loss(samples)
     expected = samples.r_agent.sum(-1).mean(-1) - samples.r_expert.sum(-1).mean(-1)
     torch.testing.assert_close(loss, expected)
+
+
+def test_ml_irl_estimator_discount_weights_step_t_by_gamma_to_the_t(demos) -> None:
+    learner = MLIRL(ENV, demos, [0], config(estimator_discount=0.9))
+    samples = hand_made_samples(learner, states(0.0), states(2.5))
+    loss, _ = learner.loss(samples)
+    weights = torch.tensor([0.9**t for t in range(200)])
+    expected = (samples.r_agent * weights).sum(-1).mean(-1) - (samples.r_expert * weights).sum(
+        -1
+    ).mean(-1)
+    torch.testing.assert_close(loss, expected)
+    undiscounted, _ = MLIRL(ENV, demos, [0], config()).loss(samples)
+    assert not torch.allclose(loss, undiscounted)
+
+
+def test_gail_trains_sac_on_softplus_of_the_discriminator_logit(demos) -> None:
+    from transfer.rl.buffers import Batch
+
+    learner = GAIL(ENV, demos, [0], config())
+    obs = states(0.3)[:, 0, :5]  # (1, 5, 3)
+    batch = Batch(obs, torch.zeros(1, 5, 1), torch.zeros(1, 5), obs, torch.zeros(1, 5))
+    with torch.no_grad():
+        logits = learner.reward(obs)
+    torch.testing.assert_close(learner.relabel(batch), torch.log1p(logits.exp()))
 
 
 def test_gail_loss_is_lowest_when_the_discriminator_separates_expert_from_agent() -> None:
@@ -149,6 +214,25 @@ def test_f_irl_raises_the_reward_on_the_trajectory_its_discriminator_finds_exper
         assert gap_after > gap_before, (divergence, gap_before, gap_after)
 
 
+def test_f_irl_divergence_picks_u_of_the_discriminators_log_ratio(demos) -> None:
+    """The loss for each divergence against its u(x) written out: rho_E/rho (forward KL),
+    log rho_E/rho (reverse KL), log(1 + rho_E/rho) (Jensen-Shannon), x the discriminator's logit."""
+    u_of = {"fkl": torch.exp, "rkl": lambda x: x, "js": lambda x: torch.log1p(torch.exp(x))}
+    expert, agent = states(0.0), torch.cat((states(0.4, episodes=1), states(1.5, episodes=1)), 1)
+    losses = {}
+    for divergence, u in u_of.items():
+        learner = FIRL(ENV, demos, [0], config(divergence=divergence))
+        samples = hand_made_samples(learner, expert, agent)
+        with torch.no_grad():
+            d_expert, d_agent = (learner.extra["discriminator"](x) for x in (expert, agent))
+            weight, r = u(d_agent).sum(-1), samples.r_agent.sum(-1)  # (1, 2) each
+            covariance = (weight * r).mean(-1) - weight.mean(-1) * r.mean(-1)
+            expected = -covariance / 200 + logistic_loss(d_expert, d_agent)
+            losses[divergence], _ = learner.loss(samples)
+        torch.testing.assert_close(losses[divergence], expected)
+    assert len({round(float(v), 6) for v in losses.values()}) == 3  # three different losses
+
+
 def test_airl_sac_reward_is_g_plus_the_shaping_difference(demos) -> None:
     learner = AIRL(ENV, demos, [0], config(shaping_gamma=0.9))
     obs, next_obs = states(0.3)[:, 0, :5], states(0.6)[:, 0, :5]  # (1, 5, 3)
@@ -177,9 +261,15 @@ def test_bc_fits_the_expert_actions(demos) -> None:
     with torch.no_grad():
         after = learner.nll(obs, actions)
     assert (after < before - 0.5).all(), (before, after)
-    # the policy the pipelines evaluate is the fitted actor
-    policy_action = learner.policy(1)(demos.observations[0, 10], deterministic=True)
-    assert np.isfinite(policy_action).all() and learner.agent.steps == 0
+    # the policy the pipelines evaluate is the fitted actor, and BC takes no env step
+    assert torch.equal(learner.agent.actor.flat, learner.theta.detach())
+    assert learner.agent.steps == 0
+    obs = demos.observations[0, :50]
+    fitted = np.stack([learner.policy(1)(o, deterministic=True) for o in obs])
+    fresh = BC(ENV, demos, [0, 1], config())
+    untrained = np.stack([fresh.policy(1)(o, deterministic=True) for o in obs])
+    expert = demos.actions[0, :50]
+    assert np.abs(fitted - expert).mean() < np.abs(untrained - expert).mean() - 0.1
 
 
 def cheap(name: str) -> LearnerConfig:
