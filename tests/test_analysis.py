@@ -29,12 +29,52 @@ def test_ratio_summary_is_the_ratio_of_means_with_a_paired_interval_and_the_wors
     assert summary.worst_seed == 101 and summary.worst == pytest.approx(100 / 380)
     low, high = summary.interval
     assert low < summary.ratio < high and high - low < 0.5
-    # Pairing matters: the interval is that of seeds resampled with their own ground truth.
     assert summary.method_std == pytest.approx(np.std(method))
     assert ratio_summary(range(6), method, truth).interval == summary.interval  # fixed resampling
     assert ratio_summary([0, 1], method[:2], truth[:2]).interval is None  # two seeds: no interval
     with pytest.raises(ValueError, match="one method and one ground-truth return per seed"):
         ratio_summary([0, 1], [1.0], [1.0, 2.0])
+
+
+def test_the_ratios_interval_resamples_each_seed_with_its_own_ground_truth() -> None:
+    """Ground truths far apart and a method at 0.8 of each (within 1%): resampled in pairs, the
+    ratio barely moves; resampled apart, it would swing with the ground truths' spread."""
+    truth = np.array([100.0, 400.0, 250.0, 600.0, 150.0, 500.0])
+    method = 0.8 * truth * (1 + 0.01 * np.array([1, -1, 0.5, -0.5, 0, 0.2]))
+    low, high = ratio_summary(range(6), method, truth).interval
+    assert low < 0.8 < high and high - low < 0.02
+    # the same per-seed ratio everywhere: every paired resample gives it, [r, r]
+    assert ratio_summary(range(3), [80.0, 320.0, 200.0], [100.0, 400.0, 250.0]).interval == (
+        pytest.approx(0.8),
+        pytest.approx(0.8),
+    )
+
+
+def test_budget_agreement_bootstraps_the_mean_difference_and_ranks_the_seeds() -> None:
+    from scipy import stats
+
+    from transfer.analysis.stats import budget_agreement
+
+    cheap, expensive = [0.5, 0.9, 0.7, 0.2, 0.6], [0.7, 0.95, 0.9, 0.3, 0.5]
+    result = budget_agreement(range(5), cheap, expensive)
+    d = np.subtract(expensive, cheap)
+    assert result.mean_difference == pytest.approx(d.mean())
+    low, high = result.interval
+    assert d.min() <= low < d.mean() < high <= d.max()
+    reference = stats.bootstrap(
+        (d,),
+        np.mean,
+        confidence_level=0.95,
+        n_resamples=10_000,
+        method="percentile",
+        rng=np.random.default_rng(0),
+    ).confidence_interval
+    assert (low, high) == pytest.approx((reference.low, reference.high))
+    assert result.spearman == pytest.approx(stats.spearmanr(cheap, expensive).statistic)
+    two = budget_agreement([0, 1], cheap[:2], expensive[:2])
+    assert two.interval is None and two.spearman is None  # two seeds say nothing
+    flat = budget_agreement(range(3), [0.5, 0.5, 0.5], [0.4, 0.6, 0.7])
+    assert flat.spearman is None and flat.interval is not None  # no ranking on a constant side
 
 
 def fake_run(

@@ -7,7 +7,8 @@ seed, the same destination), the headline is the ratio of means, as in the paper
 
 its 95% interval is a paired percentile bootstrap over seeds (``scipy.stats.bootstrap``: seeds
 are resampled with their own ground truth), and the worst seed is min_i m_i / g_i. With fewer
-than three seeds no interval is given: a bootstrap over two values says nothing.
+than three seeds no interval is given: a bootstrap over two values says nothing. Where every
+seed has the same ratio r, every paired resample has it too: the interval is [r, r].
 """
 
 from __future__ import annotations
@@ -90,8 +91,11 @@ def ratio_summary(
         raise ValueError("need one method and one ground-truth return per seed")
     per_seed = m / g
     interval = None
-    if len(m) >= MIN_SEEDS_FOR_INTERVAL and not np.allclose(per_seed, per_seed[0]):
-        interval = _percentile_interval((m, g), _ratio_of_means, seed)
+    if len(m) >= MIN_SEEDS_FOR_INTERVAL:
+        if np.allclose(per_seed, per_seed[0]):  # every paired resample has this very ratio
+            interval = (float(per_seed[0]), float(per_seed[0]))
+        else:
+            interval = _percentile_interval((m, g), _ratio_of_means, seed)
     worst = int(np.argmin(per_seed))
     return RatioSummary(
         seeds=[int(s) for s in seeds],
