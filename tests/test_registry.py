@@ -284,6 +284,7 @@ def test_streamed_arrays_are_a_safetensors_file_read_back_bit_for_bit(tmp_path) 
     np.testing.assert_array_equal(target[:, :20], block[:, :20])
     assert not target[:, 20:].any()  # the rest of each member's block untouched
     np.testing.assert_array_equal(filled["whole"], arrays["whole"])
+    np.testing.assert_array_equal(filled["ints"], arrays["ints"])
     # A file the safetensors library wrote (``save_tensors``) reads the same way.
     tensors = {"prefix": torch.from_numpy(np.ascontiguousarray(block[:, :20]))}
     sha = storage.save_tensors(tmp_path / "b.safetensors", tensors, {"size": 20})
@@ -292,13 +293,27 @@ def test_streamed_arrays_are_a_safetensors_file_read_back_bit_for_bit(tmp_path) 
         tmp_path / "b.safetensors", sha, lambda meta: {"prefix": target[:, : meta["size"]]}
     )
     np.testing.assert_array_equal(target[:, :20], block[:, :20])
-    # Damage, a wrong hash or a destination of another shape: one clear error, never a crash.
+    # Damage, a wrong hash, a destination of another shape, dtype or set of names, one bit
+    # flipped past the first hashed chunk: one clear error each, never a crash.
     data = (tmp_path / "a.safetensors").read_bytes()
     (tmp_path / "cut.safetensors").write_bytes(data[: len(data) - 9])
+    big = rng.standard_normal(600_000).astype(np.float32)  # 2.4 MB: hashed in several chunks
+    big_sha = storage.save_arrays(tmp_path / "big.safetensors", {"big": big}, {})
+    damaged = bytearray((tmp_path / "big.safetensors").read_bytes())
+    damaged[(3 << 20) // 2] ^= 1  # one bit past the first chunk
+    (tmp_path / "big.safetensors").write_bytes(bytes(damaged))
     for path, expected, where in (
         (tmp_path / "a.safetensors", "0" * 64, destinations),
         (tmp_path / "cut.safetensors", None, destinations),
         (tmp_path / "a.safetensors", None, lambda meta: {**filled, "prefix": target[:, :19]}),
+        (tmp_path / "a.safetensors", None, lambda meta: {**filled, "prefix": target[:, :20, 0]}),
+        (
+            tmp_path / "a.safetensors",
+            None,
+            lambda meta: {"prefix": target[:, :20], **filled, "ints": np.zeros(5)},
+        ),  # float64 for I64
+        (tmp_path / "a.safetensors", None, lambda meta: {"prefix": target[:, :20]}),  # names
+        (tmp_path / "big.safetensors", big_sha, lambda meta: {"big": np.zeros_like(big)}),
     ):
         with pytest.raises(storage.CorruptFileError, match=str(path.name)):
             storage.load_arrays_into(path, expected, where)
