@@ -33,6 +33,10 @@ class UnknownEnvironmentError(ValueError):
     """An environment name that is neither a short name nor a registered Gymnasium id."""
 
 
+class UnavailableEnvironmentError(ValueError):
+    """A registered environment that cannot be made here (a dependency is not installed)."""
+
+
 def resolve_env_id(name: str) -> str:
     """Map a short name or a Gymnasium id to a registered Gymnasium id, or raise a clear error."""
     if name in SHORT_NAMES:
@@ -47,7 +51,18 @@ def resolve_env_id(name: str) -> str:
 
 def make(name: str, **kwargs: Any) -> gym.Env:
     """``gymnasium.make`` that also accepts the short names."""
-    return gym.make(resolve_env_id(name), **kwargs)
+    env_id = resolve_env_id(name)
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.DependencyNotInstalled as error:
+        raise UnavailableEnvironmentError(f"{env_id} cannot be made here: {error}") from None
 
 
-__all__ = ["EPISODE_STEPS", "SHORT_NAMES", "UnknownEnvironmentError", "make", "resolve_env_id"]
+__all__ = [
+    "EPISODE_STEPS",
+    "SHORT_NAMES",
+    "UnavailableEnvironmentError",
+    "UnknownEnvironmentError",
+    "make",
+    "resolve_env_id",
+]

@@ -6,29 +6,26 @@ works; it needs none of the learners.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections import defaultdict
 
 import envs
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, as every command of the platform
-        self.exit(2, f"{self.prog}: error: {message}\n")
+from envs.cli import ArgumentParser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="python -m envs", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="python -m envs", description=__doc__.split("\n")[0])
     parser.add_argument(
         "--env", default="custom_ant", help="short name (custom_ant, disabled_ant) or Gymnasium id"
     )
     parser.add_argument("--episodes", type=int, default=1, help="number of episodes")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes {args.episodes}: at least 1")
     try:
         env = envs.make(args.env)
-    except envs.UnknownEnvironmentError as error:
+    except (envs.UnknownEnvironmentError, envs.UnavailableEnvironmentError) as error:
         parser.error(str(error))
     env.action_space.seed(args.seed)
     for episode in range(args.episodes):

@@ -14,7 +14,6 @@ matters to action-dependent transfer, which it silently breaks.)
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -24,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "disable")  # mjcf imports a renderer; no dis
 from dm_control import mjcf
 
 import assets
+from envs.cli import ArgumentParser
 
 CRIPPLED_LEGS = (3, 4)
 LENGTH_SCALE = 0.5
@@ -56,9 +56,7 @@ def build_disabled_ant(source: Path | None = None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m envs.build_models", description=__doc__.split("\n")[0]
-    )
+    parser = ArgumentParser(prog="python -m envs.build_models", description=__doc__.split("\n")[0])
     parser.add_argument(
         "--check", action="store_true", help="only check that the committed file is current"
     )

@@ -183,13 +183,15 @@ def test_unknown_name_is_a_clear_exception() -> None:
         envs.make("cusotm_ant")
 
 
-def test_unknown_name_on_the_command_line_is_one_line_exit_2() -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "envs", "--env", "nope"], capture_output=True, text=True
-    )
-    assert result.returncode == 2
-    assert result.stderr.count("\n") == 1 and "unknown environment 'nope'" in result.stderr
-    assert "Traceback" not in result.stderr
+def test_bad_input_on_the_command_lines_is_one_line_exit_2() -> None:
+    for args, message in (
+        (("envs", "--env", "nope"), "unknown environment 'nope'"),
+        (("envs", "--episodes", "0"), "--episodes 0: at least 1"),
+        (("envs.build_models", "--bogus"), "unrecognized arguments: --bogus"),
+    ):
+        result = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True)
+        assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
+        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
 
 
 def test_demo_command_runs_an_episode() -> None:
