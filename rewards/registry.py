@@ -88,9 +88,18 @@ def load_folder(folder: Path) -> Artifact:
         raise RegistryError(f"{folder}: damaged reward artifact: {error}") from None
 
 
+def check_name(name: str) -> str:
+    """``name`` if a reward may be stored under it, else ``RegistryError``."""
+    if not _NAME.match(name):
+        raise RegistryError(f"bad reward name {name!r}: letters, digits, '_', '.', '-' only")
+    return name
+
+
 class Registry:
     def __init__(self, root: Path | str | None = None) -> None:
         self.root = Path(root) if root is not None else default_root()
+        if self.root.exists() and not self.root.is_dir():
+            raise RegistryError(f"registry {self.root}: a file, not a folder")
 
     # ----------------------------------------------------------------------------- writing
     def save(
@@ -110,8 +119,7 @@ class Registry:
         ``project_version`` and ``project_commit`` name the code that is saving; ``provenance``
         overrides them with the code that trained the reward (the commit a run started from, or
         an imported artifact's own) and may add entries (``project_commits``)."""
-        if not _NAME.match(name):
-            raise RegistryError(f"bad reward name {name!r}: letters, digits, '_', '.', '-' only")
+        check_name(name)
         from rewards import __version__
 
         data = storage.tensors_to_bytes(net.tensors())
@@ -208,6 +216,10 @@ class Registry:
         """Copy one version to a folder (``reward.json`` + ``reward.safetensors``)."""
         self.load(ref)  # refuse to export a damaged artifact
         destination = Path(destination)
+        if destination.exists() and not destination.is_dir():
+            raise RegistryError(f"{destination}: a file, not a folder")
+        if destination.exists() and {p.name for p in destination.iterdir()} - {WEIGHTS, METADATA}:
+            raise RegistryError(f"{destination}: holds other files; export into a new folder")
         destination.mkdir(parents=True, exist_ok=True)
         for file in (WEIGHTS, METADATA):
             shutil.copyfile(self.path(ref) / file, destination / file)
@@ -218,7 +230,7 @@ class Registry:
         artifact = load_folder(Path(source))
         metadata = artifact.metadata
         return self.save(
-            name or metadata["name"],
+            metadata["name"] if name is None else name,
             artifact.net,
             algorithm=metadata["algorithm"],
             config=metadata["config"],

@@ -199,6 +199,20 @@ def test_command_line_list_show_export_import(tmp_path) -> None:
     )
     missing = cli("show", "nothing")
     assert missing.returncode == 2 and "no reward named 'nothing'" in missing.stderr
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    for args, message in (
+        (("export", "pendulum@1", str(tmp_path / "a_file")), "a file, not a folder"),
+        (("export", "pendulum@1", str(tmp_path / "busy")), "holds other files"),
+        (("import", str(tmp_path / "out"), "--name", ""), "bad reward name ''"),
+    ):
+        refused = cli(*args)
+        assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
+        assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
+    assert (tmp_path / "busy" / "notes.txt").read_text() == "mine"
+    with pytest.raises(RegistryError, match="a file, not a folder"):
+        Registry(tmp_path / "a_file")
 
 
 def test_wrapper_swaps_the_reward_and_keeps_the_true_one(tmp_path) -> None:
