@@ -395,7 +395,7 @@ def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, regis
     refused = command(
         "transfer.reward", "--method", "bc", "--out", str(tmp_path / "x"), env=registry_env
     )
-    assert refused.returncode == 2 and "learns no reward" in refused.stderr
+    assert refused.returncode == 2 and "invalid choice: 'bc'" in refused.stderr
 
 
 def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:
@@ -552,7 +552,41 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
             ("transfer.reward", "--set", "method=nope", "--out", str(tmp_path / "m")),
             "one of ml_irl",
         ),
-        (("transfer.reward", "--method", "bc", "--out", str(tmp_path / "m")), "learns no reward"),
+        (
+            ("transfer.reward", "--set", "method=bc", "--out", str(tmp_path / "m")),
+            "learns no reward",
+        ),
+    ]
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "empty_config").mkdir()
+    (tmp_path / "empty_config" / "config.json").write_text("{}")
+    out = ("--out", str(tmp_path / "m"))
+    cases += [  # settings out of range, refused before the run folder is made
+        (("transfer.reward", "--set", "dst=nosuch", *out), "--dst sets it"),
+        (("transfer.reward", "--set", "seeds=[0,0]", *out), "--seeds sets it"),
+        (("transfer.reward", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5: at least 1"),
+        (("transfer.reward", "--set", "learner.sac.gamma=2", *out), "learner.sac.gamma=2.0"),
+        (("transfer.reward", "--set", "learner.obs_indices=[0,500]", *out), "obs_indices"),
+        (
+            ("transfer.data", "--set", "learner.reward_inputs=foo", *out),
+            "'state' or 'state_action'",
+        ),
+        (("transfer.reward", "--set", "sac.device=bogus", *out), "not a torch device"),
+        (("transfer.reward", "--set", "schedule.sac_steps=300", *out), "episode length 500"),
+        (
+            ("transfer.reward", "--method", "f_irl", "--set", "learner.divergence=x", *out),
+            "one of fkl, rkl, js",
+        ),
+        (("transfer.reward", "--threads", "0", *out), "--threads: 0: at least 1"),
+        (("transfer.reward", "--out", str(tmp_path / "a_file")), "a file, not a folder"),
+        (("transfer.reward", "--resume", str(tmp_path / "exists"), "--seeds", "5"), "drop --seeds"),
+        (
+            ("transfer.reward", "--resume", str(tmp_path / "empty_config")),
+            "not a run configuration of this version",
+        ),
+        (("transfer.irl", "--name", "bad/name", *out), "bad reward name 'bad/name'"),
+        (("transfer.irl", "--set", "learner.obs_indices=[0,500]", *out), "obs_indices"),
+        (("transfer.expert", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5"),
     ]
     cases += [  # read-outs of the learned reward
         ((module, "--set", f"readouts={readouts}", "--out", str(tmp_path / "m")), message)

@@ -163,6 +163,10 @@ def test_truncated_and_foreign_files_are_clear_errors(recording, tmp_path) -> No
         and result.stderr.count("\n") == 1
         and "Traceback" not in result.stderr
     )
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello")  # shorter than an MCAP header
+    with pytest.raises(McapFormatError, match="not a readable MCAP file"):
+        read_demonstrations(junk)
 
 
 def test_writer_closes_the_file_when_the_rollout_fails(tmp_path) -> None:
@@ -328,6 +332,21 @@ def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> N
         env={**os.environ},
     )
     assert result.returncode == 0, result.stderr
+    for args, message in (  # refused in one line before anything is computed or written
+        (("--grid", "1"), "--grid: 1: at least 2"),
+        (("--features", "0,999"), "the ants have 111 entries"),
+        (("--png", str(tmp_path / "h.jpg")), "a .png file"),
+        (("--save", str(tmp_path)), "a folder, not a file"),
+    ):
+        refused = subprocess.run(
+            [sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            env={**os.environ},
+        )
+        assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
+        assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     entities = chunks(rrd)
     demos = load_demos(str(DEFAULT_DEMOS))
     for pair in ("torso_vx__torso_vy", "torso_z__torso_vx"):
@@ -418,7 +437,10 @@ def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, m
         ((str(tmp_path / "none"), "--env", "custom_ant", "--out", str(out)), "no such file"),
         ((str(expert), "--env", "custom_ant", "--out", str(out), "--reward", "nope"), "nope"),
         ((str(expert), "--env", "custom_ant", "--out", str(tmp_path / "x.txt")), ".mcap"),
+        ((str(expert), "--env", "custom_ant", "--out", str(tmp_path)), "a folder, not a file"),
+        ((str(expert), "--env", "Pendulum-v1", "--out", str(tmp_path / "p.mcap")), "has 3 and 1"),
     ):
         result = record(*args)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    assert not (tmp_path / "p.mcap").exists()  # refused before a file is started

@@ -274,10 +274,24 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("run", str(tmp_path / "bad.toml")), "not TOML"),
         (("run", "--grid", "learner.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
         (("status", str(tmp_path)), "not a sweep folder"),
+        (("run", "--set", "method=bogus", "--out", str(tmp_path / "x")), "one of ml_irl"),
+        (("run", "--set", "learner.reward_lr=-1", "--out", str(tmp_path / "x")), "reward_lr"),
+        (("run", "--set", "seeds=[1]", "--out", str(tmp_path / "x")), "--seeds sets it"),
+        (("run", "--parallel", "0", "--out", str(tmp_path / "x")), "--parallel: 0: at least 1"),
+        (("run", "--out", str(tmp_path / "bad.toml")), "a file, not a folder"),
     ):
         result = sweep(*args, env=registry_env)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    assert not (tmp_path / "x").exists()  # refused before the sweep folder is made
+
+
+def test_grid_values_split_at_the_commas_outside_brackets() -> None:
+    from transfer.sweep import split_values
+
+    assert split_values("[0,1,2],torso,all") == ["[0,1,2]", "torso", "all"]
+    assert split_values('{"a":1,"b":2},3e-4') == ['{"a":1,"b":2}', "3e-4"]
+    assert split_values("0.1") == ["0.1"]
 
 
 def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_return(

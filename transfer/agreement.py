@@ -12,7 +12,7 @@ import torch
 
 from rewards import storage
 from transfer.analysis.agreement import AgreementError, markdown, run_agreement
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.common.rollouts import AGREEMENT_SEED
 
 
@@ -25,11 +25,13 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
     )
-    parser.add_argument("--episodes", type=int, default=5, help="episodes per policy")
+    parser.add_argument("--episodes", type=positive, default=5, help="episodes per policy")
     parser.add_argument(
-        "--seed", type=int, default=AGREEMENT_SEED, help="episode k is reset with SEED + k"
+        "--seed", type=non_negative, default=AGREEMENT_SEED, help="episode k is reset with SEED + k"
     )
-    parser.add_argument("--threads", type=int, default=None, help="torch threads (None: the run's)")
+    parser.add_argument(
+        "--threads", type=positive, default=None, help="torch threads (None: the run's)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 

@@ -7,9 +7,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 import envs
+from rewards.registry import RegistryError
+from rewards.storage import CorruptFileError
+from rewards.wrappers import IncompatibleRewardError
 from transfer.errors import TransferError
 
 
@@ -17,13 +21,53 @@ class UsageError(Exception):
     """Bad input found after parsing (a missing file, an incompatible artifact...)."""
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows an option's default where it has one that its help does not already state."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False, []) or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 class ArgumentParser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def count(minimum: int):
+    """argparse type: an integer of at least ``minimum``."""
+
+    def parse(value: str) -> int:
+        try:
+            number = int(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{value!r} is not an integer") from None
+        if number < minimum:
+            raise argparse.ArgumentTypeError(f"{value}: at least {minimum}")
+        return number
+
+    parse.__name__ = f"integer of at least {minimum}"
+    return parse
+
+
+positive, non_negative = count(1), count(0)
+
+
+def check_output_file(path: Path | None, option: str, suffix: str | None = None) -> None:
+    """Refuse, before any work, an output file that cannot be written where it is named."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise UsageError(f"{option} {path}: a folder, not a file")
+    if not path.parent.is_dir():
+        raise UsageError(f"{option} {path}: no folder {path.parent}")
+    if suffix is not None and path.suffix != suffix:
+        raise UsageError(f"{option} {path}: a {suffix} file")
 
 
 def env_name(value: str) -> str:
@@ -50,7 +94,7 @@ def add_set_option(parser: argparse.ArgumentParser, example: str) -> None:
 def apply_settings(config, items: list[str], refused: dict[str, str] | None = None) -> set[str]:
     """Apply ``--set`` items to the config dataclass ``config``; a key in ``refused`` is a
     one-line error, ``refused[key]`` saying what sets it instead. Returns the keys set."""
-    from transfer.experiments.config import ConfigError, apply_override
+    from transfer.experiments.config import apply_override
 
     keys = set()
     for item in items:
@@ -61,20 +105,38 @@ def apply_settings(config, items: list[str], refused: dict[str, str] | None = No
             raise UsageError(f"--set {key}: {refused[key]}")
         try:
             apply_override(config, key, value)
-        except ConfigError as error:
+        except TransferError as error:
             raise UsageError(str(error)) from None
         keys.add(key)
     return keys
 
 
+#: What bad input raises: ours, the library's and those of the packages it builds on.
+INPUT_ERRORS = (
+    UsageError,
+    TransferError,
+    RegistryError,
+    CorruptFileError,
+    IncompatibleRewardError,
+    envs.UnknownEnvironmentError,
+    envs.UnavailableEnvironmentError,
+)
+
+
 def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse, call ``main(args)``, and turn ``UsageError`` and the library's errors
-    (``TransferError``) into a one-line exit 2."""
+    """Parse, call ``main(args)``, and turn bad input (``INPUT_ERRORS``) into a one-line exit 2.
+    ``args.given`` names the options given a value other than their default."""
     args = parser.parse_args(argv)
     args.prog = parser.prog
+    args.given = {
+        action.dest
+        for action in parser._actions  # argparse keeps no other record of what was given
+        if action.dest not in ("help", "prog")
+        and getattr(args, action.dest, None) != action.default
+    }
     try:
         return main(args) or 0
-    except (UsageError, TransferError) as error:
+    except INPUT_ERRORS as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -29,7 +29,7 @@ from transfer.methods import METHOD_LABELS, readouts
 
 def build_parser() -> ArgumentParser:
     parser = ArgumentParser(prog="python -m transfer.data", description=__doc__.split("\n")[0])
-    add_common_arguments(parser)
+    add_common_arguments(parser, "data_transfer")
     return parser
 
 

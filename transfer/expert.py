@@ -24,7 +24,16 @@ import torch
 import envs
 from rewards import storage
 from transfer import __version__
-from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
+from transfer.cli import (
+    ArgumentParser,
+    UsageError,
+    add_set_option,
+    apply_settings,
+    env_name,
+    non_negative,
+    positive,
+    run,
+)
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import (
@@ -45,27 +54,30 @@ def build_parser() -> ArgumentParser:
         default="custom_ant",
         help="environment (short name or Gymnasium id)",
     )
-    parser.add_argument("--steps", type=int, default=300_000, help="env steps of SAC training")
+    parser.add_argument("--steps", type=positive, default=300_000, help="env steps of SAC training")
     parser.add_argument(
         "--out",
         type=Path,
         required=True,
         help="output directory (resumed if it holds a checkpoint)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--seed", type=non_negative, default=0, help="training seed")
     parser.add_argument(
-        "--eval-every", type=int, default=10_000, help="steps between evaluations and checkpoints"
+        "--eval-every",
+        type=positive,
+        default=10_000,
+        help="steps between evaluations and checkpoints",
     )
     parser.add_argument(
-        "--eval-episodes", type=int, default=5, help="episodes per learning-curve point"
+        "--eval-episodes", type=positive, default=5, help="episodes per learning-curve point"
     )
     parser.add_argument(
-        "--demo-episodes", type=int, default=20, help="demonstration episodes to write"
+        "--demo-episodes", type=positive, default=20, help="demonstration episodes to write"
     )
     parser.add_argument(
-        "--final-episodes", type=int, default=20, help="episodes of the final evaluation"
+        "--final-episodes", type=positive, default=20, help="episodes of the final evaluation"
     )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--threads", type=positive, default=1, help="torch threads")
     parser.add_argument(
         "--eager",
         action="store_true",
@@ -85,14 +97,15 @@ class Settings:
 
 
 def main(args) -> int:
-    if args.steps <= 0 or args.eval_every <= 0:
-        raise UsageError("--steps and --eval-every must be positive")
-    torch.set_num_threads(args.threads)
     out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: a file, not a folder")
+    torch.set_num_threads(args.threads)
     settings = Settings()
     apply_settings(settings, args.set, {"sac.compile": "set it with --eager"})
     config = settings.sac
     config.compile = not args.eager
+    config.check("sac.")
     latest = latest_checkpoint(out / "checkpoints")
     if latest is not None:
         agent = SAC.load(latest / "sac")

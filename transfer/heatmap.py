@@ -21,7 +21,7 @@ import rerun as rr
 from envs.ant import state_reward
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, check_output_file, count, run
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.experiments.folders import load_demos
 from transfer.recording.heatmaps import (
@@ -38,6 +38,10 @@ from transfer.recording.heatmaps import (
 
 
 def main(args) -> int:
+    check_output_file(args.save, "--save", ".rrd")
+    check_output_file(args.png, "--png", ".png")
+    if not args.demos.is_file():
+        raise UsageError(f"--demos {args.demos}: no such file")
     registry = Registry()
     try:
         artifact = registry.load(args.reward)
@@ -104,11 +108,16 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument(
         "--grid",
-        type=int,
+        type=count(2),
         default=GRID_SIZE,
         help="grid points per axis (a run's heatmaps use the default)",
     )
-    parser.add_argument("--save", type=Path, default=None, help="write the heatmaps to this .rrd")
+    parser.add_argument(
+        "--save",
+        type=Path,
+        default=None,
+        help="write the heatmaps to this .rrd (without --save or --png: heatmap-NAME-V.rrd)",
+    )
     parser.add_argument("--png", type=Path, default=None, help="write a static PNG")
     return parser
 

@@ -27,9 +27,9 @@ import assets
 import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
-from transfer.analysis.agreement import run_rewards, stage_policies
+from transfer.analysis.agreement import run_config, run_rewards, stage_policies
 from transfer.analysis.attribution import GROUPS, Attribution, attribute, markdown, per_state
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.common.rollouts import INSPECT_SEED, Demonstrations, rollout
 from transfer.methods import stage_label
 
@@ -38,7 +38,7 @@ def run_states(
     run_dir: Path, episodes: int, seed: int, progress: bool = False
 ) -> dict[str, np.ndarray]:
     """States visited by each finished destination stage's final policies: label -> (S, obs)."""
-    config = storage.read_json(run_dir / "config.json")
+    config = run_config(run_dir)
     states = {}
     for stage in tqdm(
         sorted((run_dir / "stages").glob("*")),
@@ -158,9 +158,9 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"
     )
-    parser.add_argument("--episodes", type=int, default=2, help="episodes per policy")
+    parser.add_argument("--episodes", type=positive, default=2, help="episodes per policy")
     parser.add_argument(
-        "--seed", type=int, default=INSPECT_SEED, help="episode k is reset with SEED + k"
+        "--seed", type=non_negative, default=INSPECT_SEED, help="episode k is reset with SEED + k"
     )
     parser.add_argument(
         "--rrd",
@@ -168,7 +168,9 @@ def build_parser() -> ArgumentParser:
         default=None,
         help="also write a Rerun view of where one seed's reward goes wrong",
     )
-    parser.add_argument("--member", type=int, default=0, help="the seed (by position) --rrd shows")
+    parser.add_argument(
+        "--member", type=non_negative, default=0, help="the seed (by position) --rrd shows"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -177,12 +179,10 @@ def main(args) -> int:
     run_dir = args.run_dir.resolve()
     if not (run_dir / "config.json").is_file():
         raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
-    if args.episodes < 1:
-        raise UsageError("--episodes must be at least 1")
     if args.rrd is not None and not args.rrd.parent.is_dir():
         raise UsageError(f"--rrd {args.rrd}: no folder {args.rrd.parent}")
     torch.set_num_threads(1)
-    config = storage.read_json(run_dir / "config.json")
+    config = run_config(run_dir)
     if not 0 <= args.member < len(config["seeds"]):
         raise UsageError(f"--member {args.member}: the run has {len(config['seeds'])} seeds")
     if envs.make(config["dst"]).observation_space.shape != (len(OBSERVATION_NAMES),):

@@ -23,13 +23,22 @@ import numpy as np
 import torch
 
 from rewards import storage
-from rewards.registry import Registry
+from rewards.registry import Registry, check_name
 from transfer.analysis.agreement import score, step_correlation
-from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name, run
+from transfer.cli import (
+    ArgumentParser,
+    UsageError,
+    add_set_option,
+    apply_settings,
+    env_name,
+    non_negative,
+    positive,
+    run,
+)
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import HELD_OUT_SEED, Demonstrations
-from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.experiments.config import DEFAULT_DEMOS, env_shape
 from transfer.experiments.folders import load_demos
 from transfer.learners import METHODS, RewardLearner
 from transfer.learners.base import LearnerConfig
@@ -56,19 +65,21 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument(
         "--demo-episodes",
-        type=int,
+        type=positive,
         default=None,
         help="expert trajectories the learner sees: the first K episodes of --demos (default 1; "
         "a resumed run keeps the dataset it started with)",
     )
     parser.add_argument(
         "--seeds",
-        type=int,
+        type=non_negative,
         nargs="+",
         default=[0],
         help="seeds, trained together as one population",
     )
-    parser.add_argument("--iterations", type=int, default=40, help="iterations (reward updates)")
+    parser.add_argument(
+        "--iterations", type=positive, default=40, help="iterations (reward updates)"
+    )
     parser.add_argument(
         "--method",
         choices=[m for m in METHODS if METHODS[m].learns_reward],
@@ -78,7 +89,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("--name", default=None, help="registry name (default: METHOD-ENV-seedS)")
     parser.add_argument(
         "--held-out-episodes",
-        type=int,
+        type=positive,
         default=5,
         help="fresh agent episodes for the correlation and the return",
     )
@@ -90,7 +101,7 @@ def build_parser() -> ArgumentParser:
         "learner.sac_steps=500, learner.reward_inputs=state_action, learner.obs_indices=torso "
         "(the learner's settings: transfer.learners.base.LearnerConfig)",
     )
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--threads", type=positive, default=1, help="torch threads")
     parser.add_argument(
         "--eager",
         action="store_true",
@@ -121,10 +132,30 @@ def expert_dataset(args, resuming: bool) -> Demonstrations:
     return demos
 
 
+def learner_config(args) -> LearnerConfig:
+    """The learner's settings from the command line, checked against the environment."""
+    settings = Settings()
+    chosen = apply_settings(settings, args.set, {"learner.iterations": "set it with --iterations"})
+    config = settings.learner
+    config.iterations = args.iterations
+    if "learner.agent_episodes" not in chosen:  # at most the episodes one SAC phase holds
+        config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // 500))
+    config.sac.compile = not args.eager
+    METHODS[args.method].check_config(config, env_shape(args.env)[0])
+    return config
+
+
 def main(args) -> int:
-    torch.set_num_threads(args.threads)
     out: Path = args.out
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: a file, not a folder")
+    if len(set(args.seeds)) != len(args.seeds):
+        raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    if args.name is not None:
+        check_name(args.name)
+    torch.set_num_threads(args.threads)
     latest = latest_checkpoint(out / "checkpoints")
+    config = None if latest is not None else learner_config(args)
     demos = expert_dataset(args, resuming=latest is not None)
     if latest is not None:
         try:
@@ -133,15 +164,6 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
-        settings = Settings()
-        chosen = apply_settings(
-            settings, args.set, {"learner.iterations": "set it with --iterations"}
-        )
-        config = settings.learner
-        config.iterations = args.iterations
-        if "learner.agent_episodes" not in chosen:  # at most the episodes one SAC phase holds
-            config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // 500))
-        config.sac.compile = not args.eager
         try:
             learner = METHODS[args.method](args.env, demos, args.seeds, config)
         except ValueError as error:

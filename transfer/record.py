@@ -16,7 +16,15 @@ from pathlib import Path
 import envs
 from rewards import storage
 from rewards.registry import Registry, RegistryError
-from transfer.cli import ArgumentParser, UsageError, env_name, run
+from transfer.cli import (
+    ArgumentParser,
+    UsageError,
+    check_output_file,
+    env_name,
+    non_negative,
+    positive,
+    run,
+)
 from transfer.common.rollouts import evaluate
 from transfer.experiments.stages import recorded_reward
 from transfer.recording.mcap_files import TrajectoryWriter
@@ -32,14 +40,19 @@ def main(args) -> int:
     for path in (stem.with_suffix(".json"), stem.with_suffix(".safetensors")):
         if not path.is_file():
             raise UsageError(f"{path}: no such file (POLICY names a .json + .safetensors pair)")
-    if args.episodes < 1:
-        raise UsageError("--episodes must be at least 1")
-    if args.out.suffix != ".mcap":
-        raise UsageError(f"{args.out}: the output is an .mcap file")
+    check_output_file(args.out, "--out", ".mcap")
     try:
         policy = Policy.load(stem)
     except storage.CorruptFileError as error:
         raise UsageError(str(error)) from None
+    env = envs.make(args.env)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    env.close()
+    if (policy.sizes[0], policy.act_dim) != (obs_dim, act_dim):
+        raise UsageError(
+            f"{stem}: a policy of {policy.sizes[0]} observations and {policy.act_dim} actions, "
+            f"{args.env} has {obs_dim} and {act_dim}"
+        )
     learned, reference = None, None
     if args.reward is not None:
         try:
@@ -67,8 +80,10 @@ def build_parser() -> ArgumentParser:
     parser.add_argument("policy", type=Path, help="policy file pair, without or with its suffix")
     parser.add_argument("--env", type=env_name, required=True, help="environment to play it in")
     parser.add_argument("--out", type=Path, required=True, help="the .mcap file to write")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes to record")
-    parser.add_argument("--seed", type=int, default=0, help="reset seed of the first episode")
+    parser.add_argument("--episodes", type=positive, default=1, help="episodes to record")
+    parser.add_argument(
+        "--seed", type=non_negative, default=0, help="reset seed of the first episode"
+    )
     parser.add_argument(
         "--reward",
         default=None,

@@ -43,7 +43,7 @@ def build_parser() -> ArgumentParser:
         description=__doc__.split("\n")[0],
         epilog="Budgets and every setting: see README (Transfer experiments).",
     )
-    add_common_arguments(parser)
+    add_common_arguments(parser, "reward_transfer")
     parser.add_argument(
         "--reward",
         nargs="+",

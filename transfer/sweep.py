@@ -1,5 +1,6 @@
-"""Sweeps: a grid of transfer runs on Ray, one run per (experiment, setting, seed), or per
-(experiment, setting) with ``population = true``.
+"""Sweeps: grids of transfer runs on Ray, resumable, and their tables.
+
+One run per (experiment, setting, seed), or per (experiment, setting) with ``population = true``.
 
     python -m transfer.sweep run SPEC.toml [--out DIR] [--address ADDR]
     python -m transfer.sweep run --experiments reward data --seeds 0 1 --budget quick \\
@@ -43,7 +44,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.experiments.sweeps import (
     EXPERIMENTS,
     SweepError,
@@ -60,9 +61,15 @@ def build_parser() -> ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
     start = commands.add_parser("run", help="run (or continue) a sweep")
     start.add_argument("spec", nargs="?", type=Path, help="sweep spec (TOML); or give it as flags")
-    start.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=None)
-    start.add_argument("--budget", default=None, help="smoke, quick or paper (default quick)")
-    start.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0-5")
+    start.add_argument(
+        "--experiments",
+        nargs="+",
+        choices=sorted(EXPERIMENTS),
+        default=None,
+        help="reward transfer, data transfer or both (default: reward)",
+    )
+    start.add_argument("--budget", default=None, help="smoke, quick or paper (default: quick)")
+    start.add_argument("--seeds", type=non_negative, nargs="+", default=None, help="default 0-5")
     start.add_argument(
         "--population", action="store_true", default=None, help="all seeds of a setting in one run"
     )
@@ -84,16 +91,18 @@ def build_parser() -> ArgumentParser:
     )
     start.add_argument(
         "--parallel",
-        type=int,
+        type=positive,
         default=None,
         help="runs at once on a local instance (default: cores)",
     )
-    start.add_argument("--no-progress", action="store_true")
+    start.add_argument("--no-progress", action="store_true", help="no progress bar")
     for name, text in (
         ("status", "cells done, running, failed, pending"),
         ("report", "tables and a figure"),
     ):
-        commands.add_parser(name, help=text).add_argument("folder", type=Path)
+        commands.add_parser(name, help=text).add_argument(
+            "folder", type=Path, help="the sweep folder (its sweep.json)"
+        )
     return parser
 
 
@@ -125,9 +134,20 @@ def spec_from_args(args) -> tuple[dict[str, Any], str]:
             key, sep, value = item.partition("=")
             if not sep:
                 raise UsageError(f"{item}: use KEY=VALUE")
-            values = [decode(v) for v in value.split(",")] if option is args.grid else decode(value)
-            target[key] = values
+            grid = option is args.grid
+            target[key] = [decode(v) for v in split_values(value)] if grid else decode(value)
     return document, name
+
+
+def split_values(text: str) -> list[str]:
+    """``--grid`` values: split at the commas outside brackets (``[0,1],torso`` is two)."""
+    values, depth, start = [], 0, 0
+    for i, char in enumerate(text):
+        depth += {"[": 1, "{": 1, "]": -1, "}": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            values.append(text[start:i])
+            start = i + 1
+    return [*values, text[start:]]
 
 
 def decode(text: str) -> Any:
@@ -145,9 +165,13 @@ def main(args) -> int:
         if args.command == "report":
             print(report(args.folder))
             return 0
+        if args.parallel is not None and args.parallel < 1:
+            raise UsageError(f"--parallel {args.parallel}: at least 1")
         document, name = spec_from_args(args)
         sweep = parse_spec(document)
         folder = (args.out or Path("runs") / f"sweep-{name}").resolve()
+        if folder.exists() and not folder.is_dir():
+            raise UsageError(f"--out {folder}: a file, not a folder")
         cells = prepare(folder, sweep)
     except SweepError as error:
         raise UsageError(str(error)) from None

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from rewards import storage
 from transfer.analysis.table import TableError, budget_comparison, group, markdown, run_rows
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, check_output_file, run
 
 
 def build_parser() -> ArgumentParser:
@@ -43,6 +43,8 @@ def build_parser() -> ArgumentParser:
 
 
 def main(args) -> int:
+    check_output_file(args.out, "--out")
+    check_output_file(args.json, "--json", ".json")
     rows = []
     for folder in args.runs:
         try:

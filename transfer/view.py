@@ -23,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 import envs
-from transfer.cli import ArgumentParser, UsageError, run
+from transfer.cli import ArgumentParser, UsageError, check_output_file, non_negative, run
 from transfer.recording.mcap_files import McapFormatError, read_file
 
 APP_ID = "transfer"
@@ -293,6 +293,7 @@ def main(args) -> int:
     for file in (args.file, args.compare):
         if file is not None and not file.is_file():
             raise UsageError(f"{file}: no such file")
+    check_output_file(args.save, "--save", ".rrd")
     save = args.save
     if save is None and not has_display():
         save = args.file.with_suffix(".rrd")
@@ -333,9 +334,12 @@ def build_parser() -> ArgumentParser:
         help="a second MCAP file, shown beside the first on the same step timeline",
     )
     parser.add_argument(
-        "--save", type=Path, default=None, help="write this .rrd instead of opening the viewer"
+        "--save",
+        type=Path,
+        default=None,
+        help="write this .rrd instead of opening the viewer (without a display: FILE.rrd)",
     )
-    parser.add_argument("--episode", type=int, default=None, help="show only this episode")
+    parser.add_argument("--episode", type=non_negative, default=None, help="show only this episode")
     return parser
 
 

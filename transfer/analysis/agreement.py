@@ -172,6 +172,17 @@ def stage_policies(stage: Path, seeds: Sequence[int], baselines: Path) -> list[P
     return policies
 
 
+def run_config(run_dir: Path) -> dict[str, Any]:
+    """A transfer run's ``config.json`` as saved, checked to name what scoring reads
+    (``AgreementError`` otherwise; ``storage.CorruptFileError`` for a damaged file)."""
+    config = storage.read_json(Path(run_dir) / "config.json")
+    if not isinstance(config, dict) or not {"dst", "seeds", "demos"} <= set(config):
+        raise AgreementError(
+            f"{run_dir}: not a transfer run folder (config.json lacks dst, seeds or demos)"
+        )
+    return config
+
+
 def run_agreement(
     run_dir: Path, episodes: int = 5, seed: int = 3_000_000, progress: bool = False
 ) -> dict[str, Any]:
@@ -179,11 +190,7 @@ def run_agreement(
     Raises ``AgreementError`` for a folder that is not a transfer run or has nothing to score, and
     ``storage.CorruptFileError`` for a damaged file."""
     run_dir = Path(run_dir).resolve()
-    config = storage.read_json(run_dir / "config.json")
-    if not isinstance(config, dict) or not {"dst", "seeds", "demos"} <= set(config):
-        raise AgreementError(
-            f"{run_dir}: not a transfer run folder (config.json lacks dst, seeds or demos)"
-        )
+    config = run_config(run_dir)
     dst, seeds = envs.resolve_env_id(config["dst"]), config["seeds"]
     refs, nets = run_rewards(run_dir)
     candidates: list[tuple[str, int | None, PolicyFn]] = []

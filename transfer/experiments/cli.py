@@ -2,29 +2,37 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict
 from pathlib import Path
 
 import envs
 from rewards import storage
 from rewards.registry import Registry, RegistryError
-from transfer.cli import ArgumentParser, UsageError, add_set_option, apply_settings, env_name
+from transfer.cli import (
+    ArgumentParser,
+    UsageError,
+    add_set_option,
+    apply_settings,
+    env_name,
+    non_negative,
+    positive,
+)
 from transfer.experiments.config import (
     BUDGETS,
     DEFAULT_DEMOS,
-    SCHEDULED,
+    REFUSED,
     TUNING_SEEDS,
+    ConfigError,
     PipelineConfig,
+    complete_config,
     config_from_json,
     default_config,
 )
 from transfer.experiments.folders import load_demos
-from transfer.learners.base import READOUTS
 from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
 
-def add_common_arguments(parser: ArgumentParser) -> None:
+def add_common_arguments(parser: ArgumentParser, kind: str) -> None:
     parser.add_argument(
         "--src",
         type=env_name,
@@ -39,7 +47,7 @@ def add_common_arguments(parser: ArgumentParser) -> None:
     )
     parser.add_argument(
         "--seeds",
-        type=int,
+        type=non_negative,
         nargs="+",
         default=list(TUNING_SEEDS),
         help="seeds, trained together as one population (the six tuning seeds by default; "
@@ -49,7 +57,8 @@ def add_common_arguments(parser: ArgumentParser) -> None:
         "--budget",
         choices=sorted(BUDGETS),
         default="quick",
-        help="smoke: < 3 min; quick: about an hour; paper: the reference's",
+        help="smoke: under 3 minutes; quick: 100 ML-IRL iterations, about 2 hours for six "
+        "seeds on one core; paper: the reference's 500 (README: budgets)",
     )
     parser.add_argument(
         "--demos",
@@ -59,7 +68,7 @@ def add_common_arguments(parser: ArgumentParser) -> None:
     )
     parser.add_argument(
         "--demo-episodes",
-        type=int,
+        type=positive,
         default=1,
         help="expert trajectories the learner sees: the first K episodes of --demos "
         "(default 1, as the paper's Tables 1 and 2)",
@@ -76,23 +85,32 @@ def add_common_arguments(parser: ArgumentParser) -> None:
     )
     parser.add_argument(
         "--method",
-        choices=list(METHOD_LABELS),
+        choices=[m for m in METHOD_LABELS if kind == "data_transfer" or m not in POLICY_ONLY],
         default="ml_irl",
-        help="the learner (bc: data transfer only)",
+        help="the learner",
     )
     add_set_option(parser, "learner.reward_lr=3e-4, sac.batch_size=128, schedule.eval_episodes=10")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--threads", type=positive, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
-    """The run's configuration and folder, from the command line or from ``--resume``."""
+    """The run's configuration and folder, from the command line or from ``--resume``; every
+    setting checked before the folder is made."""
     if args.resume is not None:
+        if given := sorted(getattr(args, "given", set()) - {"resume", "no_progress"}):
+            raise UsageError(
+                f"--resume continues a run with the settings in its config.json: drop "
+                f"--{given[0].replace('_', '-')}"
+            )
         # Resolved: baselines/ lies beside the run folder, wherever it was named from.
         run_dir = args.resume.resolve()
-        if not (run_dir / "config.json").exists():
+        if not (run_dir / "config.json").is_file():
             raise UsageError(f"--resume {run_dir}: not a run folder (no config.json)")
-        config = config_from_json(storage.read_json(run_dir / "config.json"))
+        try:
+            config = config_from_json(storage.read_json(run_dir / "config.json"))
+        except (ConfigError, storage.CorruptFileError) as error:
+            raise UsageError(f"--resume {run_dir}: {error}") from None
         if config.kind != kind:
             raise UsageError(f"--resume {run_dir}: that is a {config.kind} run")
         return config, run_dir
@@ -103,12 +121,14 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     ).resolve()
     if len(set(args.seeds)) != len(args.seeds):
         raise UsageError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UsageError(f"--out {run_dir}: a file, not a folder")
     if run_dir.exists() and any(run_dir.iterdir()):
         raise UsageError(
             f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
         )
     if not getattr(args, "reward", None):
-        if not Path(args.demos).exists():
+        if not Path(args.demos).is_file():
             raise UsageError(f"--demos {args.demos}: no such file")
         load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
     config = default_config(
@@ -123,39 +143,11 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         threads=args.threads,
         method=args.method,
     )
-    apply_settings(
-        config,
-        args.set,
-        {key: f"the schedule decides it; set {path}" for key, path in SCHEDULED.items()},
-    )
-    if config.method not in METHOD_LABELS:
-        raise UsageError(f"method {config.method!r}: one of {', '.join(METHOD_LABELS)}")
-    if kind == "reward_transfer" and config.method in POLICY_ONLY and not config.reward:
-        raise UsageError(
-            f"--method {config.method} learns no reward: it runs in data transfer only"
-        )
-    check_readouts(config)
-    config.learner.iterations = config.schedule.irl_iterations
-    config.learner.sac_steps = config.schedule.sac_steps
+    apply_settings(config, args.set, REFUSED)
+    complete_config(config)
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir
-
-
-def check_readouts(config: PipelineConfig) -> None:
-    """``readouts``: known, each once, the oracle never the headline, and only where a reward
-    transfer learns its reward."""
-    given = "--set readouts=" + json.dumps(config.readouts)
-    if not config.readouts or len(set(config.readouts)) != len(config.readouts):
-        raise UsageError(f"{given}: a non-empty list, each read-out once")
-    if unknown := [r for r in config.readouts if r not in READOUTS]:
-        raise UsageError(f"{given}: {unknown[0]!r} is not one of {', '.join(READOUTS)}")
-    if config.readouts[0] == "oracle":
-        raise UsageError(
-            f"{given}: the oracle pick uses the true reward; it cannot be the headline"
-        )
-    if config.readouts != ["last"] and (config.kind != "reward_transfer" or config.reward):
-        raise UsageError(f"{given}: read-outs of a reward that a reward transfer learns only")
 
 
 def reward_versions(refs: list[str]) -> list[str]:

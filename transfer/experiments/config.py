@@ -10,15 +10,16 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import assets
 import envs
 from envs.ant import FEATURE_SETS, TORSO_INDICES
 from transfer.common.structs import from_dict
-from transfer.errors import TransferError
+from transfer.errors import ConfigError, TransferError
 from transfer.learners import METHODS
-from transfer.learners.base import LearnerConfig
+from transfer.learners.base import READOUTS, LearnerConfig
 from transfer.rl.sac import SACConfig
 
 #: The environments whose observations have the ants' 111 named entries.
@@ -28,10 +29,6 @@ ANTS = {"transfer/CustomAnt-v0", "transfer/DisabledAnt-v0"}
 class ExperimentError(TransferError):
     """Input an experiment cannot run with: demonstrations, rewards or settings that do not fit.
     The command line turns it into a one-line error (exit code 2)."""
-
-
-class ConfigError(ExperimentError):
-    """A setting that does not exist or a value of the wrong type."""
 
 
 DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
@@ -115,6 +112,25 @@ SCHEDULED = {
     "learner.iterations": "schedule.irl_iterations",
     "learner.sac_steps": "schedule.sac_steps",
 }
+#: Settings that a command-line option decides, and that option.
+BY_OPTION = {
+    "kind": "the command",
+    "src": "--src",
+    "dst": "--dst",
+    "seeds": "--seeds",
+    "budget": "--budget",
+    "schedule": "--budget and schedule.FIELD",
+    "demos": "--demos",
+    "demo_episodes": "--demo-episodes",
+    "reward": "--reward",
+    "threads": "--threads",
+}
+#: Every setting that ``--set`` refuses, with what sets it instead.
+REFUSED = {
+    **{key: f"the schedule decides it; set {path}" for key, path in SCHEDULED.items()},
+    **{key: f"{option} sets it" for key, option in BY_OPTION.items()},
+}
+KINDS = ("reward_transfer", "data_transfer")
 
 
 @dataclass
@@ -209,4 +225,100 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
 
 
 def config_from_json(document: dict[str, Any]) -> PipelineConfig:
-    return from_dict(PipelineConfig, document)
+    """A saved ``config.json``; ``ConfigError`` if it is not one this version can run."""
+    try:
+        return from_dict(PipelineConfig, document)
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise ConfigError(f"not a run configuration of this version ({error})") from None
+
+
+def complete_config(config: PipelineConfig) -> PipelineConfig:
+    """The learner's iterations and SAC steps from the schedule; then every setting checked
+    (``check_config``). What a run folder's ``config.json`` holds."""
+    config.learner.iterations = config.schedule.irl_iterations
+    config.learner.sac_steps = config.schedule.sac_steps
+    check_config(config)
+    return config
+
+
+def check_config(config: PipelineConfig) -> None:
+    """Refuse, before any work, a configuration the run would fail on later (``ConfigError``):
+    environments that cannot be made, seeds, schedule, read-outs, every learner and SAC setting
+    in its range, observation entries that exist in the environments the reward reads."""
+    if config.kind not in KINDS:
+        raise ConfigError(f"kind={config.kind!r}: one of {', '.join(KINDS)}")
+    shapes = {role: env_shape(getattr(config, role)) for role in ("src", "dst")}
+    if config.kind == "data_transfer" and envs.resolve_env_id(config.src) == envs.resolve_env_id(
+        config.dst
+    ):
+        raise ConfigError("data transfer needs different source and destination environments")
+    seeds = config.seeds
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ConfigError(f"seeds {seeds}: distinct integers of at least 0, each once")
+    if config.budget not in BUDGETS:
+        raise ConfigError(f"budget {config.budget!r}: one of {', '.join(BUDGETS)}")
+    for item in dataclasses.fields(config.schedule):
+        if getattr(config.schedule, item.name) < 1:
+            raise ConfigError(
+                f"schedule.{item.name}={getattr(config.schedule, item.name)}: at least 1"
+            )
+    if config.demo_episodes is not None and config.demo_episodes < 1:
+        raise ConfigError(f"demo_episodes={config.demo_episodes}: at least 1")
+    if config.threads < 1:
+        raise ConfigError(f"threads={config.threads}: at least 1")
+    if config.method not in METHODS:
+        raise ConfigError(f"method {config.method!r}: one of {', '.join(METHODS)}")
+    if not config.reward:
+        if config.kind == "reward_transfer" and not METHODS[config.method].learns_reward:
+            raise ConfigError(
+                f"method {config.method} learns no reward: it runs in data transfer only"
+            )
+        learner_env = "src" if config.kind == "reward_transfer" else "dst"
+        obs_dim, horizon = shapes[learner_env]
+        METHODS[config.method].check_config(config.learner, obs_dim)
+        indices = config.learner.obs_indices
+        if config.kind == "reward_transfer" and indices and max(indices) >= shapes["dst"][0]:
+            raise ConfigError(
+                f"learner.obs_indices: {config.dst} has {shapes['dst'][0]} observation entries"
+            )
+        if not Path(config.demos).is_file():
+            raise ConfigError(f"demos {config.demos}: no such file")
+        if config.schedule.sac_steps % horizon:
+            raise ConfigError(
+                f"schedule.sac_steps={config.schedule.sac_steps}: a multiple of the episode "
+                f"length {horizon}"
+            )
+    config.sac.check("sac.")
+    check_readouts(config)
+
+
+def check_readouts(config: PipelineConfig) -> None:
+    """``readouts``: known, each once, the oracle never the headline, and only where a reward
+    transfer learns its reward."""
+    given = "readouts=" + json.dumps(config.readouts)
+    if not config.readouts or len(set(config.readouts)) != len(config.readouts):
+        raise ConfigError(f"{given}: a non-empty list, each read-out once")
+    if unknown := [r for r in config.readouts if r not in READOUTS]:
+        raise ConfigError(f"{given}: {unknown[0]!r} is not one of {', '.join(READOUTS)}")
+    if config.readouts[0] == "oracle":
+        raise ConfigError(
+            f"{given}: the oracle pick uses the true reward; it cannot be the headline"
+        )
+    if config.readouts != ["last"] and (config.kind != "reward_transfer" or config.reward):
+        raise ConfigError(f"{given}: read-outs of a reward that a reward transfer learns only")
+
+
+def env_shape(name: str) -> tuple[int, int]:
+    """(observation entries, episode length) of an environment, made once to be sure it can
+    be: ``ConfigError`` for an unknown name or a missing dependency."""
+    try:
+        env = envs.make(name)
+    except (envs.UnknownEnvironmentError, envs.UnavailableEnvironmentError) as error:
+        raise ConfigError(str(error)) from None
+    try:
+        shape = env.observation_space.shape
+        if shape is None or len(shape) != 1 or env.spec.max_episode_steps is None:
+            raise ConfigError(f"{name}: needs flat observations and a fixed episode length")
+        return int(shape[0]), int(env.spec.max_episode_steps)
+    finally:
+        env.close()

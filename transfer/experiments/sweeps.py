@@ -167,23 +167,35 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     sweep = Sweep(
         list(experiments), budget, list(seeds), population, document.get("set", {}), grid, variants
     )
-    for _, overrides, _ in sweep.settings():
-        check_overrides(overrides, budget)
+    for name, overrides, kinds in sweep.settings():
+        for experiment in kinds:
+            check_setting(name, overrides, experiment, sweep)
     return sweep
 
 
-def check_overrides(overrides: dict[str, Any], budget: str) -> None:
-    """Apply the settings to a default config, as the pipelines will, so that a typo fails now."""
-    from transfer.experiments.config import SCHEDULED, ConfigError, apply_override, default_config
+def check_setting(name: str, overrides: dict[str, Any], experiment: str, sweep: Sweep) -> None:
+    """Build the configuration a cell of this setting runs with, as its pipeline will, and check
+    it whole (``check_config``), so that a typo or a value out of range fails now, not in
+    every cell once the sweep is under way."""
+    from transfer.experiments.config import (
+        REFUSED,
+        ConfigError,
+        apply_override,
+        complete_config,
+        default_config,
+    )
 
-    config = default_config("reward_transfer", budget)
-    for key, value in overrides.items():
-        if key in SCHEDULED:
-            raise SweepError(f"setting {key}: the schedule decides it; set {SCHEDULED[key]}")
-        try:
+    kind = {"reward": "reward_transfer", "data": "data_transfer"}[experiment]
+    where = f"setting {name or 'defaults'} ({experiment})"
+    try:
+        config = default_config(kind, sweep.budget, seeds=list(sweep.seeds))
+        for key, value in overrides.items():
+            if key in REFUSED:
+                raise ConfigError(f"{key}: {REFUSED[key]}")
             apply_override(config, key, encode(value))
-        except ConfigError as error:
-            raise SweepError(str(error).replace("--set ", "setting ")) from None
+        complete_config(config)
+    except ConfigError as error:
+        raise SweepError(f"{where}: {str(error).replace('--set ', '')}") from None
 
 
 # ---------------------------------------------------------------------------------- sweep folder
@@ -213,7 +225,10 @@ def load(folder: Path) -> tuple[Sweep, list[Cell]]:
     if not path.is_file():
         raise SweepError(f"{folder}: not a sweep folder (no sweep.json)")
     document = storage.read_json(path)
-    sweep = Sweep(**document["sweep"])
+    try:
+        sweep = Sweep(**document["sweep"])
+    except (KeyError, TypeError):
+        raise SweepError(f"{path}: not a sweep of this version") from None
     return sweep, sweep.cells()
 
 
@@ -359,7 +374,8 @@ def last_return(folder: Path) -> str:
     if not metrics.exists():
         return ""
     config = folder / "config.json"
-    total = storage.read_json(config)["schedule"]["irl_iterations"] if config.exists() else "?"
+    saved = storage.read_json(config) if config.exists() else {}
+    total = saved.get("schedule", {}).get("irl_iterations", "?") if isinstance(saved, dict) else "?"
     last = ""
     for line in metrics.read_text().splitlines():
         try:

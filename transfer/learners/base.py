@@ -48,6 +48,7 @@ from rewards.registry import Artifact, Registry, project_commit
 from transfer.analysis.agreement import step_correlation
 from transfer.common.rollouts import Demonstrations, collect
 from transfer.common.structs import from_dict
+from transfer.errors import check_settings
 from transfer.rl.buffers import Batch
 from transfer.rl.policy import Policy
 from transfer.rl.sac import SAC, SACConfig
@@ -56,6 +57,8 @@ from transfer.rl.sac import SAC, SACConfig
 EXPERT_STREAM, FRESH_STREAM = 1, 2
 #: What a learner can export (see the module docstring); ``last`` is the default.
 READOUTS = ("last", "average", "standardized", "oracle")
+#: Where a reward gradient's agent samples come from (``LearnerConfig.agent_samples``).
+AGENT_SAMPLES = ("replay", "fresh")
 #: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
 NET_SEED_STRIDE = 7919
 
@@ -112,6 +115,47 @@ class LearnerConfig:
     sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
     """the inner SAC (one random episode first, as in the ML-IRL reference)"""
 
+    def check(self, obs_dim: int | None = None, prefix: str = "learner.") -> None:
+        """Raise ``ConfigError`` for a setting out of its range (``obs_indices`` against
+        ``obs_dim`` when given), before anything is built."""
+        indices = self.obs_indices
+        check_settings(
+            prefix,
+            {
+                "iterations: at least 1": self.iterations < 1,
+                "sac_steps: at least 1": self.sac_steps < 1,
+                "agent_episodes: at least 1": self.agent_episodes < 1,
+                "agent_samples: 'replay' or 'fresh'": self.agent_samples not in AGENT_SAMPLES,
+                "expert_episodes: at least 1": self.expert_episodes < 1,
+                "reward_inputs: 'state' or 'state_action'": self.reward_inputs
+                not in ("state", "state_action"),
+                "reward_hidden: at least one layer, each of at least one unit": not self.reward_hidden
+                or min(self.reward_hidden) < 1,
+                "reward_lr: positive": not self.reward_lr > 0,
+                "reward_weight_decay: at least 0": not self.reward_weight_decay >= 0,
+                "reward_clamp: positive, or null for none": self.reward_clamp is not None
+                and not self.reward_clamp > 0,
+                "reward_grad_penalty: at least 0": not self.reward_grad_penalty >= 0,
+                "average_window: at least 1": self.average_window < 1,
+                "obs_indices: distinct entries of the observation": indices is not None
+                and (
+                    not indices
+                    or len(set(indices)) != len(indices)
+                    or min(indices) < 0
+                    or (obs_dim is not None and max(indices) >= obs_dim)
+                ),
+                "estimator_discount: in (0, 1], or null for none": self.estimator_discount
+                is not None
+                and not 0 < self.estimator_discount <= 1,
+                "shaping_gamma: in (0, 1]": not 0 < self.shaping_gamma <= 1,
+                "chi2_alpha: positive": not self.chi2_alpha > 0,
+                "bc_steps: at least 1": self.bc_steps < 1,
+                "bc_batch_size: at least 1": self.bc_batch_size < 1,
+            },
+            self,
+        )
+        self.sac.check(prefix + "sac.")
+
 
 @dataclass(frozen=True)
 class Samples:
@@ -136,6 +180,9 @@ class Learner(Protocol):
     learns_reward: ClassVar[bool]
     agent: SAC
     iteration: int
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None: ...
 
     def step(self) -> dict[str, Any]: ...
 
@@ -251,8 +298,14 @@ class RewardLearner:
         # The code that trains the reward: the commit it started from, and any it was resumed on.
         self.project_commits = [project_commit()]
 
+    @classmethod
+    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
+        """Raise ``ConfigError`` for settings this method cannot run with (before any work)."""
+        config.check(obs_dim)
+
     def _check(self, demos: Demonstrations) -> None:
         cfg, agent = self.config, self.agent
+        self.check_config(cfg, agent.obs_dim)
         limit = agent.envs[0].spec.max_episode_steps
         if limit != self.horizon:
             raise ValueError(
@@ -267,17 +320,11 @@ class RewardLearner:
             raise ValueError(
                 "a state-action reward needs demonstrations with this environment's actions"
             )
-        if cfg.agent_samples not in ("replay", "fresh"):
-            raise ValueError(
-                f"agent_samples must be 'replay' or 'fresh', not {cfg.agent_samples!r}"
-            )
         replayed = cfg.agent_episodes if cfg.agent_samples == "replay" else 1
         if cfg.sac_steps % self.horizon or cfg.sac_steps < replayed * self.horizon:
             raise ValueError(
                 f"sac_steps must be a multiple of the episode length {self.horizon} covering agent_episodes"
             )
-        if cfg.average_window < 1:
-            raise ValueError(f"average_window must be at least 1, not {cfg.average_window}")
 
     # ----------------------------------------------------------------------------- the method
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:

@@ -55,8 +55,7 @@ class BC:
             raise ValueError(
                 f"demonstrations do not fit {self.agent.env_id}'s observations and actions"
             )
-        if cfg.bc_steps < 1 or cfg.bc_batch_size < 1:
-            raise ValueError("bc_steps and bc_batch_size must be positive")
+        self.check_config(cfg, self.agent.obs_dim)
         self.demos = demos
         self.obs = torch.from_numpy(
             demos.observations.reshape(-1, demos.observations.shape[-1])
@@ -67,6 +66,11 @@ class BC:
         self.theta = self.agent.actor.flat.detach().clone().requires_grad_(True)  # (N, numel)
         self.optimizer = torch.optim.Adam([self.theta], lr=cfg.sac.actor_lr)
         self.iteration = 0
+
+    @classmethod
+    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
+        """Raise ``ConfigError`` for settings BC cannot run with (before any work)."""
+        config.check(obs_dim)
 
     def nll(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """-log pi(a|s) per member: obs (N, B, obs_dim), actions (N, B, act_dim) -> (N,)."""

@@ -20,7 +20,8 @@ from typing import Any
 import torch
 from torch.nn.functional import softplus
 
-from transfer.learners.base import RewardLearner, Samples
+from transfer.errors import ConfigError
+from transfer.learners.base import LearnerConfig, RewardLearner, Samples
 from transfer.learners.gail import logistic_loss
 
 #: u(log ratio) of each divergence; the forward KL's exp is capped at e^10.
@@ -35,15 +36,17 @@ class FIRL(RewardLearner):
     method = "f_irl"
     extra_nets = ("discriminator",)
 
-    def _check(self, demos) -> None:
-        super()._check(demos)
-        if self.config.divergence not in DIVERGENCES:
-            raise ValueError(
-                f"divergence must be one of {', '.join(DIVERGENCES)}, not {self.config.divergence!r}"
+    @classmethod
+    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
+        super().check_config(config, obs_dim)
+        if config.divergence not in DIVERGENCES:
+            raise ConfigError(
+                f"learner.divergence={config.divergence!r}: one of {', '.join(DIVERGENCES)}"
             )
-        if self.config.agent_episodes < 2:
-            raise ValueError(
-                "f-IRL's gradient is a covariance over agent trajectories: agent_episodes >= 2"
+        if config.agent_episodes < 2:
+            raise ConfigError(
+                f"learner.agent_episodes={config.agent_episodes}: f-IRL's gradient is a "
+                "covariance over agent trajectories, at least 2"
             )
 
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:

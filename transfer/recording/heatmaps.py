@@ -40,6 +40,10 @@ APP_ID = "transfer"
 
 def feature_index(name: str) -> int:
     if name.isdigit():
+        if int(name) >= len(OBSERVATION_NAMES):
+            raise UnknownFeatureError(
+                f"state feature {name}: the ants have {len(OBSERVATION_NAMES)} entries (0-{len(OBSERVATION_NAMES) - 1})"
+            )
         return int(name)
     if name not in OBSERVATION_NAMES:
         raise UnknownFeatureError(

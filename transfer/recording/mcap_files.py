@@ -14,6 +14,7 @@ into ``Demonstrations``, so MCAP is also a demonstration format for the learners
 
 from __future__ import annotations
 
+import struct
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -259,7 +260,7 @@ def read_file(
         raise
     except OSError as error:
         raise McapFormatError(f"{path}: cannot read ({error.strerror or error})") from None
-    except (McapError, ValueError, KeyError, EOFError) as error:
+    except (McapError, ValueError, KeyError, EOFError, struct.error) as error:
         raise McapFormatError(
             f"{path}: not a readable MCAP file ({type(error).__name__}: {error})"
         ) from None

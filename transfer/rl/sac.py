@@ -44,6 +44,7 @@ from tqdm import tqdm
 import envs
 from rewards import storage
 from rewards.nets import mlp
+from transfer.errors import ConfigError, check_settings
 from transfer.rl.buffers import Batch, ReplayBuffer
 from transfer.rl.networks import FlatMLP, MLPSpec
 from transfer.rl.optim import FlatAdam
@@ -123,6 +124,34 @@ class SACConfig:
     ``transfer.rl.sac_kernel``; built with g++ on first use, 2 s, then cached), on a GPU torch.compile (5-30 s on the first
     update); falls back to eager torch ops if that fails. Turn it off for short runs such as tests"""
 
+    def check(self, prefix: str = "") -> None:
+        """Raise ``ConfigError`` for a setting out of its range, before anything is built;
+        ``prefix`` names where the config sits (``learner.sac.``)."""
+        check_settings(
+            prefix,
+            {
+                "hidden: at least one layer, each of at least one unit": not self.hidden
+                or min(self.hidden) < 1,
+                "batch_size: at least 1": self.batch_size < 1,
+                "actor_lr: positive": not self.actor_lr > 0,
+                "critic_lr: positive": not self.critic_lr > 0,
+                "alpha_lr: positive": not self.alpha_lr > 0,
+                "gamma: in (0, 1]": not 0 < self.gamma <= 1,
+                "tau: in (0, 1]": not 0 < self.tau <= 1,
+                "alpha: positive": not self.alpha > 0,
+                "buffer_size: at least batch_size": self.buffer_size < max(self.batch_size, 1),
+                "learning_starts: at least 0": self.learning_starts < 0,
+                "updates_per_step: at least 1": self.updates_per_step < 1,
+            },
+            self,
+        )
+        try:
+            device = torch.device(self.device)
+        except RuntimeError:
+            raise ConfigError(f"{prefix}device={self.device!r}: not a torch device") from None
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ConfigError(f"{prefix}device={self.device!r}: torch sees no CUDA device here")
+
 
 @dataclass
 class EpisodeStats:
@@ -141,6 +170,7 @@ class SAC:
 
     def __init__(self, env_id: str, seeds: Sequence[int], config: SACConfig | None = None) -> None:
         self.config = config = config or SACConfig()
+        config.check()
         self.env_id = envs.resolve_env_id(env_id)
         self.seeds = [int(s) for s in seeds]
         self.n = n = len(self.seeds)
@@ -165,8 +195,6 @@ class SAC:
 
         # Every trained parameter of every learner in one buffer: [actors | critics | log_alpha].
         hidden = tuple(config.hidden)
-        if not hidden:
-            raise ValueError("SAC needs at least one hidden layer")
         actor_spec = MLPSpec((self.obs_dim, *hidden, 2 * self.act_dim))
         critic_spec = MLPSpec((self.obs_dim + self.act_dim, *hidden, 1))
         sizes = [n * actor_spec.numel, 2 * n * critic_spec.numel, n]
