@@ -67,7 +67,26 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
             assert len(row["method"]) == len(row["ground_truth"]) == len(row["per_seed"]) == 2
             assert row["interval"] is None  # two seeds: no interval is claimed
             assert row["worst"] == min(row["per_seed"])
+    # every number is the stage's own: the ground truth from the true-reward SAC (this run's or
+    # a reused baseline's), the method from another stage
+    truth, others = [], []
+    for done in [
+        *run_dir.glob("stages/*/done.json"),
+        *run_dir.parent.glob("baselines/*/done.json"),
+    ]:
+        final = json.loads(done.read_text()).get("final")
+        if final is None:  # a stage that evaluates nothing in the destination
+            continue
+        (truth if "true_reward" in done.parent.name or "baselines" in str(done) else others).append(
+            final
+        )
+    for by_mode in results["results"].values():
+        for mode in ("deterministic", "stochastic"):
+            assert by_mode[mode]["ground_truth"] in [f[mode] for f in truth], mode
+            assert by_mode[mode]["method"] in [f[mode] for f in others], mode
     report = (run_dir / "report.md").read_text()
+    headline = results["results"][results["headline"]]["deterministic"]
+    assert f"**{headline['ratio']:.2f} of the ground truth**" in report.splitlines()[2]
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
     assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -416,17 +435,20 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     process = subprocess.Popen(
         args, env=registry_env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
-    deadline = time.time() + 120
+    deadline, latest = time.time() + 120, None
     while time.time() < deadline:  # kill it in the middle of the destination SAC
-        if (run_dir / "stages" / "2_sac_learned_reward" / "checkpoints" / "latest.json").exists():
+        latest = run_dir / "stages" / "2_sac_learned_reward" / "checkpoints" / "latest.json"
+        if latest.exists():
             break
         time.sleep(0.05)
     os.kill(process.pid, signal.SIGKILL)
+    assert latest.exists(), "the run never reached its destination SAC's first checkpoint"
     process.wait()
     assert not (run_dir / "results.json").exists()
     resumed = command("transfer.reward", "--resume", str(run_dir), env=registry_env)
     assert resumed.returncode == 0, resumed.stderr
     assert "1_ml_irl_source: already done" in resumed.stderr
+    assert "2_sac_learned_reward: resuming at step" in resumed.stderr  # from its checkpoint
     stages = ["1_ml_irl_source", "2_sac_learned_reward", "3_sac_true_reward"]
     check_run_folder(run_dir, "reward_transfer", stages)
     results = json.loads((run_dir / "results.json").read_text())
