@@ -457,6 +457,32 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
         assert Registry().versions(name) == [1]
 
 
+def test_the_ground_truth_is_reused_only_for_the_same_destination_seeds_sac_and_schedule() -> None:
+    from transfer.experiments.config import default_config
+    from transfer.experiments.stages import baseline_key
+
+    base = default_config("reward_transfer", "smoke", seeds=[0, 1])
+    key = baseline_key(base, "disabled_ant")
+    assert baseline_key(base, "transfer/DisabledAnt-v0") == key  # the same env, named either way
+    learner_only = default_config("reward_transfer", "smoke", seeds=[0, 1])
+    learner_only.learner.reward_lr, learner_only.method = 1.0, "gail"
+    learner_only.schedule.irl_iterations = 7
+    assert baseline_key(learner_only, "disabled_ant") == key  # the learner does not matter
+    for change in (
+        lambda c: setattr(c, "seeds", [0, 2]),
+        lambda c: setattr(c.sac, "batch_size", 128),
+        lambda c: setattr(c, "threads", 2),
+        lambda c: setattr(c.schedule, "transfer_steps", 2_000),
+        lambda c: setattr(c.schedule, "eval_every", 250),
+        lambda c: setattr(c.schedule, "eval_episodes", 3),
+        lambda c: setattr(c.schedule, "curve_episodes", 2),
+    ):
+        changed = default_config("reward_transfer", "smoke", seeds=[0, 1])
+        change(changed)
+        assert baseline_key(changed, "disabled_ant") != key
+    assert baseline_key(base, "custom_ant") != key
+
+
 def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve

@@ -30,7 +30,7 @@ from transfer import __version__
 from transfer.analysis.agreement import REWARD_COPIES, save_policies
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, RECORD_SEED, Demonstrations, evaluate
-from transfer.experiments.config import ExperimentError
+from transfer.experiments.config import ExperimentError, PipelineConfig
 from transfer.experiments.folders import Run
 from transfer.learners import METHODS, Learner
 from transfer.recording.heatmaps import (
@@ -173,13 +173,12 @@ def train_and_evaluate(
     return result
 
 
-def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
-    """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
-    SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
-    same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
-    again."""
-    cfg, schedule = run.config, run.config.schedule
-    key = {
+def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
+    """What the ground-truth baseline depends on: the destination, seeds, the destination
+    SAC's settings, threads, the steps and evaluations of the schedule, the project's version;
+    nothing the learner does."""
+    schedule = cfg.schedule
+    return {
         "env": envs.resolve_env_id(env),
         "seeds": cfg.seeds,
         "sac": asdict(cfg.sac),
@@ -190,8 +189,20 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
         "curve_episodes": schedule.curve_episodes,
         "version": __version__,
     }
-    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
-    cache = run.dir.parent / "baselines" / digest / "done.json"
+
+
+def baseline_key(cfg: PipelineConfig, env: str) -> str:
+    """``baseline_inputs``, hashed: the folder name of a reusable baseline."""
+    inputs = json.dumps(baseline_inputs(cfg, env), sort_keys=True)
+    return hashlib.sha256(inputs.encode()).hexdigest()[:16]
+
+
+def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
+    """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
+    SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
+    same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
+    again."""
+    cache = run.dir.parent / "baselines" / baseline_key(run.config, env) / "done.json"
     if run.done(stage) is None and cache.exists():
         run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
         return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
@@ -207,7 +218,12 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
             shutil.rmtree(staging, ignore_errors=True)
     if not cache.exists():
         storage.atomic_write_json(
-            cache, {"curve": result["curve"], "final": result["final"], "key": key}
+            cache,
+            {
+                "curve": result["curve"],
+                "final": result["final"],
+                "key": baseline_inputs(run.config, env),
+            },
         )
     return result
 
