@@ -133,16 +133,23 @@ def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_i
             "seeds": [0, 1, 5],
             "population": True,
             "grid": {"learner.obs_indices": ["all", "torso"]},
+            "variants": [
+                {"name": "both", "set": {}},
+                {"name": "gp", "experiments": ["data"], "set": {"learner.reward_grad_penalty": 1}},
+            ],
         }
     )
     cells = spec.cells()
     assert [c.name for c in cells[:2]] == [
-        "reward-obs_indices=all-seeds0+1+5",
-        "data-obs_indices=all-seeds0+1+5",
+        "reward-both_obs_indices=all-seeds0+1+5",
+        "data-both_obs_indices=all-seeds0+1+5",
     ]
-    assert len(cells) == 2 * 2
+    assert len(cells) == 2 * 2 + 2  # the second variant runs in data transfer only
+    assert [c.experiment for c in cells if c.variant.startswith("gp_")] == ["data", "data"]
     command = cells[0].command(Path("/tmp/x"), "smoke")
     assert command[command.index("--seeds") + 1 : command.index("--budget")] == ["0", "1", "5"]
+    gp = next(c for c in cells if c.variant.startswith("gp_")).command(Path("/tmp/x"), "smoke")
+    assert "learner.reward_grad_penalty=1" in gp and gp[2] == "transfer.data"
 
 
 def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
@@ -211,7 +218,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     assert other.returncode == 2 and "holds another sweep" in other.stderr
 
 
-def test_killed_sweep_resumes_its_runs_from_their_checkpoints(
+def test_killed_sweep_resumes_its_runs_without_redoing_finished_stages(
     tmp_path, ray_address, registry_env
 ) -> None:
     folder = tmp_path / "sweep"
