@@ -37,21 +37,25 @@ def build_parser() -> _Parser:
     )
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     commands.add_parser("list", help="every stored reward version")
-    commands.add_parser("show", help="one artifact's metadata").add_argument("ref")
+    commands.add_parser("show", help="one artifact's metadata").add_argument(
+        "ref", help="NAME, NAME@VERSION or NAME@latest"
+    )
     export = commands.add_parser("export", help="copy an artifact to a folder")
-    export.add_argument("ref")
-    export.add_argument("path", type=Path)
+    export.add_argument("ref", help="NAME, NAME@VERSION or NAME@latest")
+    export.add_argument("path", type=Path, help="a new (or empty) folder")
     imported = commands.add_parser("import", help="store an exported artifact")
-    imported.add_argument("path", type=Path)
+    imported.add_argument("path", type=Path, help="a folder that export wrote")
     imported.add_argument("--name", default=None, help="store under this name instead")
-    commands.add_parser("delete", help="delete a version or a name").add_argument("ref")
+    commands.add_parser("delete", help="delete a version or a name").add_argument(
+        "ref", help="NAME@VERSION (that version) or NAME (every version)"
+    )
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    registry = Registry(args.root)
     try:
+        registry = Registry(args.root)
         if args.command == "list":
             rows = registry.list()
             if not rows:

@@ -213,6 +213,13 @@ def test_command_line_list_show_export_import(tmp_path) -> None:
     assert (tmp_path / "busy" / "notes.txt").read_text() == "mine"
     with pytest.raises(RegistryError, match="a file, not a folder"):
         Registry(tmp_path / "a_file")
+    on_a_file = subprocess.run(
+        [sys.executable, "-m", "rewards", "--root", str(tmp_path / "a_file"), "list"],
+        capture_output=True,
+        text=True,
+    )
+    assert on_a_file.returncode == 2 and "a file, not a folder" in on_a_file.stderr
+    assert on_a_file.stderr.count("\n") == 1
 
 
 def test_wrapper_swaps_the_reward_and_keeps_the_true_one(tmp_path) -> None:
