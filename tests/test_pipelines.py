@@ -493,13 +493,13 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
             "--set",
             "schedule.irl_iterations=7",
             "--set",
-            "schedule.sac_steps=1000",
+            "schedule.sac_steps=5000",
             "--out",
             str(tmp_path / "run"),
         ]
     )
     config, run_dir = resolve(args, "data_transfer")
-    assert (config.learner.iterations, config.learner.sac_steps) == (7, 1000)
+    assert (config.learner.iterations, config.learner.sac_steps) == (7, 5000)
     assert config.learner.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
     assert config.demo_episodes == 1  # the paper's single expert trajectory
     saved = config_from_json(json.loads((run_dir / "config.json").read_text()))

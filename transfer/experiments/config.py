@@ -283,10 +283,12 @@ def check_config(config: PipelineConfig) -> None:
             )
         if not Path(config.demos).is_file():
             raise ConfigError(f"demos {config.demos}: no such file")
-        if config.schedule.sac_steps % horizon:
+        learner = config.learner
+        replayed = learner.agent_episodes if learner.agent_samples == "replay" else 1
+        if learner.sac_steps % horizon or learner.sac_steps < replayed * horizon:
             raise ConfigError(
-                f"schedule.sac_steps={config.schedule.sac_steps}: a multiple of the episode "
-                f"length {horizon}"
+                f"schedule.sac_steps={learner.sac_steps}: a multiple of the episode length "
+                f"{horizon}, holding the {replayed} agent episode(s) of each reward gradient"
             )
     config.sac.check("sac.")
     check_readouts(config)
