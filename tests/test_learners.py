@@ -344,22 +344,24 @@ def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(dem
     expert_obs = torch.from_numpy(demos.observations.reshape(1, -1, 3))
     expert_act = torch.from_numpy(learner.agent.unit_actions(demos.actions.reshape(1, -1, 1)))
 
-    def preference() -> float:
+    def preference(agent: SAC) -> float:
         """mean over expert states of Q(s, expert action) - Q(s, the opposite action)."""
         with torch.no_grad():
             q = [
-                mlp(
-                    learner.agent.critic.views,
-                    torch.cat((torch.cat((expert_obs, a), -1),) * 2),
-                ).mean()
+                mlp(agent.critic.views, torch.cat((torch.cat((expert_obs, a), -1),) * 2)).mean()
                 for a in (expert_act, -expert_act)
             ]
         return float(q[0] - q[1])
 
-    before = preference()
+    before = preference(learner.agent)
     learner.step()
     learner.step()
-    assert preference() > before + 0.5
+    # SAC's own critics, the same seed and steps on the true reward, learn some of that
+    # preference too (the expert acts well); IQ-Learn's loss, which ranks the expert's
+    # actions above the policy's, must add to it
+    plain = SAC(ENV, [0], config(sac_steps=600).sac)
+    plain.learn(2 * 600)
+    assert preference(learner.agent) > max(before, preference(plain)) + 0.5
     # the reward step distils Q - gamma V' into r(s): after fitting, it tracks its targets
     obs = torch.from_numpy(demos.observations[None])  # (1, 2, T, 3)
     act = torch.from_numpy(learner.agent.unit_actions(demos.actions[None]))
