@@ -58,7 +58,9 @@ class Run:
         self.previous_wall_time = storage.read_json(wall)["seconds"] if wall.exists() else 0.0
 
     def wall_time(self) -> float:
-        """Seconds of work on this run, over every process that worked on it."""
+        """Seconds of work on this run, over every process that worked on it; saved at every
+        checkpoint and stage end, so that a killed process's time up to its last checkpoint
+        counts (was: only up to its last finished stage, which lost hours of a long stage)."""
         total = self.previous_wall_time + time.time() - self.started
         storage.atomic_write_json(self.dir / "wall_time.json", {"seconds": total})
         return total

@@ -138,6 +138,7 @@ def train_and_evaluate(
             storage.atomic_write_json(checkpoint / "curve.json", curve)
 
         write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write)
+        run.wall_time()
         run.say(
             f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
             f"sto {np.mean(point['stochastic']):.1f}"
@@ -300,6 +301,7 @@ def learner_stage(
                 storage.atomic_write_json(checkpoint / "curve.json", curve)
 
             write_checkpoint(folder / "checkpoints", f"iteration-{learner.iteration}", write)
+            run.wall_time()
 
     learner.learn(
         cfg.learner.iterations - learner.iteration, progress=run.progress, on_iteration=after
