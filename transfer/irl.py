@@ -141,7 +141,7 @@ def learner_config(args) -> LearnerConfig:
     if "learner.agent_episodes" not in chosen:  # at most the episodes one SAC phase holds
         config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // 500))
     config.sac.compile = not args.eager
-    METHODS[args.method].check_config(config, env_shape(args.env)[0])
+    METHODS[args.method].check_config(config, *env_shape(args.env))
     return config
 
 

@@ -275,7 +275,7 @@ def check_config(config: PipelineConfig) -> None:
             )
         learner_env = "src" if config.kind == "reward_transfer" else "dst"
         obs_dim, horizon = shapes[learner_env]
-        METHODS[config.method].check_config(config.learner, obs_dim)
+        METHODS[config.method].check_config(config.learner, obs_dim, horizon)
         indices = config.learner.obs_indices
         if config.kind == "reward_transfer" and indices and max(indices) >= shapes["dst"][0]:
             raise ConfigError(
@@ -283,13 +283,6 @@ def check_config(config: PipelineConfig) -> None:
             )
         if not Path(config.demos).is_file():
             raise ConfigError(f"demos {config.demos}: no such file")
-        learner = config.learner
-        replayed = learner.agent_episodes if learner.agent_samples == "replay" else 1
-        if learner.sac_steps % horizon or learner.sac_steps < replayed * horizon:
-            raise ConfigError(
-                f"schedule.sac_steps={learner.sac_steps}: a multiple of the episode length "
-                f"{horizon}, holding the {replayed} agent episode(s) of each reward gradient"
-            )
     config.sac.check("sac.")
     check_readouts(config)
 

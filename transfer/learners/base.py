@@ -48,7 +48,7 @@ from rewards.registry import Artifact, Registry, project_commit
 from transfer.analysis.agreement import step_correlation
 from transfer.common.rollouts import Demonstrations, collect
 from transfer.common.structs import from_dict
-from transfer.errors import check_settings
+from transfer.errors import ConfigError, check_settings
 from transfer.rl.buffers import Batch
 from transfer.rl.policy import Policy
 from transfer.rl.sac import SAC, SACConfig
@@ -182,7 +182,9 @@ class Learner(Protocol):
     iteration: int
 
     @classmethod
-    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None: ...
+    def check_config(
+        cls, config: LearnerConfig, obs_dim: int | None = None, horizon: int | None = None
+    ) -> None: ...
 
     def step(self) -> dict[str, Any]: ...
 
@@ -299,13 +301,23 @@ class RewardLearner:
         self.project_commits = [project_commit()]
 
     @classmethod
-    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
-        """Raise ``ConfigError`` for settings this method cannot run with (before any work)."""
+    def check_config(
+        cls, config: LearnerConfig, obs_dim: int | None = None, horizon: int | None = None
+    ) -> None:
+        """Raise ``ConfigError`` for settings this method cannot run with (before any work);
+        with the episode length ``horizon``, each SAC phase must be whole episodes that hold
+        the agent episodes a reward gradient replays."""
         config.check(obs_dim)
+        replayed = config.agent_episodes if config.agent_samples == "replay" else 1
+        if horizon and (config.sac_steps % horizon or config.sac_steps < replayed * horizon):
+            raise ConfigError(
+                f"learner.sac_steps={config.sac_steps} (schedule.sac_steps in the pipelines): a "
+                f"multiple of the episode length {horizon}, holding the {replayed} agent "
+                "episode(s) of each reward gradient"
+            )
 
     def _check(self, demos: Demonstrations) -> None:
         cfg, agent = self.config, self.agent
-        self.check_config(cfg, agent.obs_dim)
         limit = agent.envs[0].spec.max_episode_steps
         if limit != self.horizon:
             raise ValueError(
@@ -320,11 +332,7 @@ class RewardLearner:
             raise ValueError(
                 "a state-action reward needs demonstrations with this environment's actions"
             )
-        replayed = cfg.agent_episodes if cfg.agent_samples == "replay" else 1
-        if cfg.sac_steps % self.horizon or cfg.sac_steps < replayed * self.horizon:
-            raise ValueError(
-                f"sac_steps must be a multiple of the episode length {self.horizon} covering agent_episodes"
-            )
+        self.check_config(cfg, agent.obs_dim, self.horizon)
 
     # ----------------------------------------------------------------------------- the method
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:

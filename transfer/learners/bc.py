@@ -68,8 +68,11 @@ class BC:
         self.iteration = 0
 
     @classmethod
-    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
-        """Raise ``ConfigError`` for settings BC cannot run with (before any work)."""
+    def check_config(
+        cls, config: LearnerConfig, obs_dim: int | None = None, horizon: int | None = None
+    ) -> None:
+        """Raise ``ConfigError`` for settings BC cannot run with (before any work; it takes
+        no env steps, so ``horizon`` does not matter to it)."""
         config.check(obs_dim)
 
     def nll(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

@@ -37,8 +37,10 @@ class FIRL(RewardLearner):
     extra_nets = ("discriminator",)
 
     @classmethod
-    def check_config(cls, config: LearnerConfig, obs_dim: int | None = None) -> None:
-        super().check_config(config, obs_dim)
+    def check_config(
+        cls, config: LearnerConfig, obs_dim: int | None = None, horizon: int | None = None
+    ) -> None:
+        super().check_config(config, obs_dim, horizon)
         if config.divergence not in DIVERGENCES:
             raise ConfigError(
                 f"learner.divergence={config.divergence!r}: one of {', '.join(DIVERGENCES)}"
