@@ -53,7 +53,10 @@ def build_parser() -> _Parser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.root is not None and args.command != "import" and not args.root.exists():
+        parser.error(f"--root {args.root}: no such folder")
     try:
         registry = Registry(args.root)
         if args.command == "list":

@@ -211,6 +211,13 @@ def test_command_line_list_show_export_import(tmp_path) -> None:
         assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
         assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     assert (tmp_path / "busy" / "notes.txt").read_text() == "mine"
+    nowhere = subprocess.run(
+        [sys.executable, "-m", "rewards", "--root", str(tmp_path / "nowhere"), "list"],
+        capture_output=True,
+        text=True,
+    )
+    assert nowhere.returncode == 2 and "no such folder" in nowhere.stderr
+    assert not (tmp_path / "nowhere").exists()
     with pytest.raises(RegistryError, match="a file, not a folder"):
         Registry(tmp_path / "a_file")
     on_a_file = subprocess.run(
