@@ -55,7 +55,7 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 TORSO_INDICES: tuple[int, ...] = (0, 1, 2, 3, 4, 13, 14, 15, 16, 17, 18)
 TORSO_TEXT = "0-4 and 13-18: torso height, orientation, linear and angular velocity"
 
-#: Named observation subsets a reward can read (``ml_irl.obs_indices=NAME``).
+#: Named observation subsets a reward can read (``learner.obs_indices=NAME``).
 FEATURE_SETS: dict[str, tuple[int, ...]] = {
     "torso": TORSO_INDICES,
     "no_contacts": tuple(range(27)),  # qpos[2:] and qvel, without the 84 contact-force entries

@@ -20,7 +20,8 @@ def build_parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog="python -m transfer.agreement",
         description=__doc__.split("\n")[0].split(" (")[0],
-        epilog="Writes RUN_DIR/agreement.json and agreement.md; see README (reward agreement).",
+        epilog="Writes RUN_DIR/agreement.json and agreement.md; see the README's section "
+        "'Does the learned reward still mean the same thing?'",
     )
     parser.add_argument(
         "run_dir", type=Path, help="a finished transfer run (runs/... or results/...)"

@@ -14,7 +14,7 @@ registry=$(mktemp -d)
 export TRANSFER_REWARDS_DIR=$registry OMP_NUM_THREADS=1
 trap 'rm -rf "$registry"' EXIT
 
-reward=$($py -m rewards import "$run/rewards/reward_transfer-CustomAnt-v0-seed0" | awk '{print $3}')
+reward=$($py -m rewards import "$run/reward_artifacts/reward_transfer-CustomAnt-v0-seed0" | awk '{print $3}')
 $py -m transfer.record assets/experts/custom_ant/policy --env custom_ant \
   --reward "$reward" --out "$out/expert-custom_ant.mcap"
 $py -m transfer.record "$run/stages/2_sac_learned_reward/policies/seed-0" --env disabled_ant \
