@@ -316,3 +316,12 @@ def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_retu
     lines = [json.dumps(r) for r in records] + ['{"event": "learner", "iter']  # cut by a kill
     (cell / "metrics.jsonl").write_text("\n".join(lines))
     assert last_return(cell) == "ml_irl iteration 2/500: agent 4.0"
+
+
+@pytest.mark.parametrize("spec", sorted((ROOT / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_committed_sweep_spec_passes_the_settings_check(spec: Path) -> None:
+    import tomllib
+
+    sweep = parse_spec(tomllib.loads(spec.read_text()))  # raises SweepError on a bad setting
+    assert sweep.cells()
+    assert "--out results/" in spec.read_text(), "the spec's header names the folder it fills"
