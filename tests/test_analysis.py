@@ -145,12 +145,16 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
 
 def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
     fake_run(tmp_path / "half", "reward_transfer", {"2_sac_learned_reward": [1, 2, 3]})
-    for folder, message in (
-        (tmp_path / "half", "ground-truth stage is not finished"),
-        (tmp_path, "no config.json"),
+    finals = {"2_sac_learned_reward": [1, 2, 3], "3_sac_true_reward": [4, 5, 6]}
+    fake_run(tmp_path / "done", "reward_transfer", finals)  # finished, but no metrics log
+    for args, message in (
+        ((tmp_path / "half",), "ground-truth stage is not finished"),
+        ((tmp_path,), "no config.json"),
+        ((tmp_path / "done", "--learning", tmp_path / "l.png"), "no metrics.jsonl"),
+        ((tmp_path / "done", "--learning", tmp_path / "l.txt"), "a .png file"),
     ):
         result = subprocess.run(
-            [sys.executable, "-m", "transfer.table", str(folder)],
+            [sys.executable, "-m", "transfer.table", *map(str, args)],
             capture_output=True,
             text=True,
             cwd=ROOT,
@@ -305,3 +309,42 @@ def test_read_out_settings_are_not_changes_to_what_a_run_learns() -> None:
     assert changes(dataclasses.asdict(config)) == "defaults"
     config.learner.reward_lr = 3e-4
     assert changes(dataclasses.asdict(config)) == "learner.reward_lr=0.0003"
+
+
+def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -> None:
+    import gzip
+
+    from transfer.analysis.learning import LearningError, curves, learner_records, plot_learning
+
+    def record(iteration: int, value: float) -> str:
+        return json.dumps(
+            {
+                "stage": "1_ml_irl_source",
+                "event": "learner",
+                "iteration": iteration,
+                "agent_true_return": [value, -value],
+                "reward_expert": [value, value],
+                "reward_agent": [0.0, 1.0],
+            }
+        )
+
+    # iterations 1-3, killed after 3, resumed from the checkpoint of 2: 3 is logged again; a
+    # line cut by the kill, and a record of another kind, are passed over
+    lines = [record(1, 1), record(2, 2), record(3, 30), '{"stage": "1_ml', record(3, 3)]
+    lines.insert(2, json.dumps({"stage": "2_sac", "event": "evaluation", "step": 5}))
+    with gzip.open(tmp_path / "metrics.jsonl.gz", "wt") as file:
+        file.write("\n".join(lines) + "\n")
+    stages = learner_records(tmp_path)
+    assert list(stages) == ["1_ml_irl_source"]
+    panels = curves(stages["1_ml_irl_source"])
+    iterations, returns = panels["agent's true return"]
+    assert iterations.tolist() == [1, 2, 3] and returns.tolist() == [[1, -1], [2, -2], [3, -3]]
+    gap = panels["reward gap: expert - agent states"][1]
+    assert gap.tolist() == [[1, 0], [2, 1], [3, 2]]
+    assert "exported reward's spread" not in panels  # not logged: left out, not invented
+    plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
+    assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "metrics.jsonl").write_text(json.dumps({"event": "train"}) + "\n")
+    with pytest.raises(LearningError, match="no learner iterations"):
+        learner_records(tmp_path / "empty")

@@ -90,6 +90,8 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
     assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if '"event": "learner"' in (run_dir / "metrics.jsonl").read_text():
+        assert (run_dir / "learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     exported = json.loads((run_dir / "rewards.json").read_text())
     for ref in exported["rewards"]:  # the learned rewards are in the registry, intact
         metadata = Registry().load(ref).metadata

@@ -9,6 +9,10 @@ and ``--json`` writes the rows as JSON. This is how the README's tables are made
 ``--budgets`` adds how well the ``quick`` budget predicts the ``paper`` one: for every setting run
 at both, on the seeds they share, the per-seed ratios side by side, their mean difference with a
 bootstrap interval, and the rank correlation over seeds.
+
+``--learning PNG`` plots each run's learner iterations, a row of panels per run and a line per
+seed (``transfer.analysis.learning``: the agent's true return, the learned reward's per-step
+correlation with the true one, the expert-minus-agent reward gap, the reward's spread).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import sys
 from pathlib import Path
 
 from rewards import storage
+from transfer.analysis.learning import LearningError, learner_records, plot_learning
 from transfer.analysis.table import TableError, budget_comparison, group, markdown, run_rows
 from transfer.cli import ArgumentParser, UsageError, check_output_file, run
 
@@ -39,17 +44,30 @@ def build_parser() -> ArgumentParser:
         action="store_true",
         help="also compare each setting's quick and paper budgets on the seeds they share",
     )
+    parser.add_argument(
+        "--learning",
+        type=Path,
+        default=None,
+        metavar="PNG",
+        help="also plot each run's learner iterations per seed into this PNG",
+    )
     return parser
 
 
 def main(args) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.json, "--json", ".json")
-    rows = []
+    check_output_file(args.learning, "--learning", ".png")
+    rows, learning, seeds = [], {}, {}
     for folder in args.runs:
         try:
             rows += run_rows(folder)
-        except (TableError, storage.CorruptFileError) as error:
+            if args.learning:
+                for stage, records in learner_records(folder).items():
+                    label = f"{folder.name}, {stage}"
+                    learning[label] = records
+                    seeds[label] = storage.read_json(folder / "config.json")["seeds"]
+        except (TableError, LearningError, storage.CorruptFileError) as error:
             raise UsageError(str(error)) from None
     rows = rows if args.per_run else group(rows)
     text = markdown(rows)
@@ -60,6 +78,8 @@ def main(args) -> int:
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
+    if args.learning:
+        plot_learning(args.learning, learning, seeds)
     if args.json:
         storage.atomic_write_json(args.json, [dataclasses.asdict(row) for row in rows])
     return 0

@@ -18,3 +18,20 @@ def write_jsonl(path: Path) -> Callable[[dict[str, Any]], None]:
             file.write(json.dumps(record) + "\n")
 
     return log
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The records of a metrics log, plain or gzip-compressed (``.gz``, as finished runs keep
+    them); a line cut short by a kill is skipped."""
+    import gzip
+
+    path = Path(path)
+    opener = gzip.open if path.suffix == ".gz" else open
+    records = []
+    with opener(path, "rt") as file:
+        for line in file:
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return records

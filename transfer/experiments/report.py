@@ -18,6 +18,7 @@ from rewards.registry import project_commit
 from transfer import __version__
 from transfer.analysis.agreement import markdown as agreement_markdown
 from transfer.analysis.agreement import run_agreement
+from transfer.analysis.learning import LearningError, learner_records, plot_learning
 from transfer.analysis.stats import ratio_summary
 from transfer.experiments.config import MODES, PAPER_TABLE_2
 from transfer.experiments.folders import Run
@@ -137,6 +138,15 @@ def write_report(
         title,
         {label: r["curve"] for label, r in readouts.items()},
         baseline["curve"],
+    )
+    try:  # a transferred registry reward (``--reward``) has no learner stage
+        stages = learner_records(run.dir)
+    except LearningError:
+        return results
+    plot_learning(
+        run.dir / "learning.png",
+        {f"{cfg.method}, {stage}": records for stage, records in stages.items()},
+        {f"{cfg.method}, {stage}": list(cfg.seeds) for stage in stages},
     )
     return results
 

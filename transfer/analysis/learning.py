@@ -1,0 +1,101 @@
+"""How a reward learner's iterations went, per seed: the curves behind a transfer result.
+
+A run's ``metrics.jsonl`` holds one ``learner`` record per iteration and stage, each with one
+value per member (seed). Four of them say whether the reward is still being learned or only
+sharpened, and whether it is the reward or the agent that lags:
+
+    agent_true_return         the agent's true return in the env the learner runs in;
+    learned_true_correlation  Pearson r of learned and true per-step rewards on the agent's states;
+    reward gap                mean r(s) on expert states - mean r(s) on agent states (the loss's
+                              two terms): for ML-IRL's linear loss it grows without bound unless
+                              the agent catches up or the reward is regularized;
+    exported_reward_std       the spread of the exported reward over the gradient's states.
+
+A run resumed from a checkpoint logs the iterations after that checkpoint again; the last
+record of an iteration is the one the finished run went through.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from transfer.common.metrics import read_jsonl
+from transfer.errors import TransferError
+
+#: (title, function of a record giving one value per member), in the order they are plotted.
+PANELS = (
+    ("agent's true return", lambda r: r["agent_true_return"]),
+    ("learned vs true reward, per-step r", lambda r: r["learned_true_correlation"]),
+    (
+        "reward gap: expert - agent states",
+        lambda r: np.subtract(r["reward_expert"], r["reward_agent"]),
+    ),
+    ("exported reward's spread", lambda r: r["exported_reward_std"]),
+)
+
+
+class LearningError(TransferError):
+    """A run folder without the learner records a learning curve needs."""
+
+
+def learner_records(run_dir: Path) -> dict[str, list[dict[str, Any]]]:
+    """Per learner stage, its iterations' records in order (the last of each iteration)."""
+    run_dir = Path(run_dir)
+    log = run_dir / "metrics.jsonl"
+    log = log if log.is_file() else run_dir / "metrics.jsonl.gz"
+    if not log.is_file():
+        raise LearningError(f"{run_dir}: no metrics.jsonl(.gz)")
+    stages: dict[str, dict[int, dict[str, Any]]] = {}
+    for record in read_jsonl(log):
+        if record.get("event") == "learner" and "iteration" in record:
+            stages.setdefault(record.get("stage", ""), {})[record["iteration"]] = record
+    if not stages:
+        raise LearningError(f"{log}: no learner iterations logged")
+    return {stage: [by[i] for i in sorted(by)] for stage, by in stages.items()}
+
+
+def curves(records: list[dict[str, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per panel: iterations (K,) and values (K, members); panels a method does not log are left out."""
+    out = {}
+    for title, value in PANELS:
+        try:
+            rows = [(r["iteration"], np.asarray(value(r), dtype=float)) for r in records]
+        except KeyError:
+            continue
+        out[title] = (np.array([i for i, _ in rows]), np.stack([v for _, v in rows]))
+    return out
+
+
+def plot_learning(
+    path: Path, runs: dict[str, list[dict[str, Any]]], seeds: dict[str, list[int]]
+) -> None:
+    """One row of panels per run (label -> its records), one line per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(
+        len(runs), len(PANELS), figsize=(4 * len(PANELS), 2.8 * len(runs)), squeeze=False
+    )
+    for row, (label, records) in enumerate(runs.items()):
+        panels = curves(records)
+        for col, (title, _) in enumerate(PANELS):
+            ax = axes[row, col]
+            if title in panels:
+                iterations, values = panels[title]
+                for k in range(values.shape[1]):
+                    seed = seeds[label][k] if k < len(seeds[label]) else k
+                    ax.plot(
+                        iterations, values[:, k], color=f"C{k % 10}", lw=1, label=f"seed {seed}"
+                    )
+            ax.set_title(f"{label}\n{title}" if col == 0 else title, fontsize=9)
+            ax.set_xlabel("iteration")
+            ax.grid(alpha=0.3)
+        axes[row, 0].legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
