@@ -89,6 +89,9 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     assert f"**{headline['ratio']:.2f} of the ground truth**" in report.splitlines()[2]
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
     assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
+    paper = {"reward_transfer": {"ml_irl": "0.59 for ML-IRL", "airl": "0.41 for AIRL"}}
+    paper["data_transfer"] = {"ml_irl": "0.69 for ML-IRL", "airl": "-0.02 for AIRL"}
+    assert f"the paper reports {paper[kind][method]}" in report.splitlines()[2]  # its own row
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if '"event": "learner"' in (run_dir / "metrics.jsonl").read_text():
         assert (run_dir / "learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -412,7 +415,9 @@ def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, regis
     results = json.loads((tmp_path / "bc" / "results.json").read_text())
     assert list(results["results"]) == ["BC agent"]  # a policy only: no retrained read-out
     assert (tmp_path / "bc" / "stages" / "1_bc_destination" / "policies").is_dir()
-    assert "BC in disabled_ant" in (tmp_path / "bc" / "report.md").read_text()
+    report = (tmp_path / "bc" / "report.md").read_text()
+    assert "BC in disabled_ant" in report
+    assert "the paper's Table 2 has no BC row. BC learns no reward." in report
     refused = command(
         "transfer.reward", "--method", "bc", "--out", str(tmp_path / "x"), env=registry_env
     )

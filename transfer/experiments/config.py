@@ -38,7 +38,16 @@ MODES = ("deterministic", "stochastic")
 TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
 
 #: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
-PAPER_TABLE_2 = {"ground_truth": 320.15, "reward_transfer": 187.69, "data_transfer": 221.51}
+#: The paper's Table 2 (one expert trajectory, Custom-Ant -> Disabled-Ant): each method's true
+#: return in Disabled-Ant per experiment; GAIL and BC have no row there.
+PAPER_TABLE_2 = {
+    "iq_learn": {"reward_transfer": -1.04, "data_transfer": -11.78},
+    "airl": {"reward_transfer": 130.30, "data_transfer": -5.39},
+    "f_irl": {"reward_transfer": 156.45, "data_transfer": 188.85},
+    "ml_irl": {"reward_transfer": 187.69, "data_transfer": 221.51},
+}
+#: The paper's Table 2 ground truth: SAC on the true reward in Disabled-Ant.
+PAPER_GROUND_TRUTH = 320.15
 
 
 @dataclass

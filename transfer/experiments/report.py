@@ -20,8 +20,9 @@ from transfer.analysis.agreement import markdown as agreement_markdown
 from transfer.analysis.agreement import run_agreement
 from transfer.analysis.learning import LearningError, learner_records, plot_learning
 from transfer.analysis.stats import ratio_summary
-from transfer.experiments.config import MODES, PAPER_TABLE_2
+from transfer.experiments.config import MODES, PAPER_GROUND_TRUTH, PAPER_TABLE_2
 from transfer.experiments.folders import Run
+from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
 
 def write_report(
@@ -44,7 +45,19 @@ def write_report(
         for label, result in readouts.items()
     }
     headline = next(iter(readouts))
-    paper_ratio = PAPER_TABLE_2[cfg.kind] / PAPER_TABLE_2["ground_truth"]
+    paper_return = PAPER_TABLE_2.get(cfg.method, {}).get(cfg.kind)
+    paper_ratio = None if paper_return is None else paper_return / PAPER_GROUND_TRUTH
+    method_label = METHOD_LABELS.get(cfg.method, cfg.method)
+    paper_text = (
+        f"the paper reports {paper_ratio:.2f} for {method_label}"
+        if paper_ratio is not None
+        else f"the paper's Table 2 has no {method_label} row"
+    )
+    reads = (
+        f"{method_label} learns no reward"
+        if cfg.method in POLICY_ONLY
+        else f"The reward reads {reward_features(cfg.learner.obs_indices)}"
+    )
     results = {
         "kind": cfg.kind,
         "src": envs.resolve_env_id(cfg.src),
@@ -60,8 +73,9 @@ def write_report(
         },
         "method": cfg.method,
         "paper": {
-            "ml_irl": PAPER_TABLE_2[cfg.kind],
-            "ground_truth": PAPER_TABLE_2["ground_truth"],
+            "method": cfg.method,
+            "return": paper_return,
+            "ground_truth": PAPER_GROUND_TRUTH,
             "ratio": paper_ratio,
         },
         "curves": {
@@ -84,8 +98,8 @@ def write_report(
         f"# {title}: {results['src']} -> {results['dst']}",
         "",
         f"**{best.ratio:.2f} of the ground truth** ({best.interval_text()}, worst seed {best.worst_seed}: "
-        f"{best.worst:.2f}; {len(cfg.seeds)} seeds, budget `{cfg.budget}`, deterministic policy); the paper "
-        f"reports {paper_ratio:.2f}. The reward reads {results['reward_features']}.",
+        f"{best.worst:.2f}; {len(cfg.seeds)} seeds, budget `{cfg.budget}`, deterministic policy); "
+        f"{paper_text}. {reads}.",
         "",
         f"True return over {cfg.schedule.eval_episodes} episodes of 500 steps per seed at the end of training; mean +- "
         "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds); 95% interval: paired "
@@ -100,7 +114,9 @@ def write_report(
             lines.append(
                 f"| {label} | {mode} | {row.method_mean:.1f} +- {row.method_std:.1f} | "
                 f"{row.ground_truth_mean:.1f} +- {row.ground_truth_std:.1f} | {row.ratio:.2f} | {interval} | "
-                f"{row.worst:.2f} (seed {row.worst_seed}) | {paper_ratio:.2f} |"
+                f"{row.worst:.2f} (seed {row.worst_seed}) | "
+                + ("n/a" if paper_ratio is None else f"{paper_ratio:.2f}")
+                + " |"
             )
     lines += [
         "",
