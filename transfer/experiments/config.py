@@ -37,7 +37,6 @@ MODES = ("deterministic", "stochastic")
 #: Seeds that settings are chosen on; the final table runs once on seeds 100-105, never tuned on.
 TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
 
-#: Paper Table 2 (ML-IRL, one expert trajectory): the numbers our ratios are compared with.
 #: The paper's Table 2 (one expert trajectory, Custom-Ant -> Disabled-Ant): each method's true
 #: return in Disabled-Ant per experiment; GAIL and BC have no row there.
 PAPER_TABLE_2 = {

@@ -53,10 +53,11 @@ def write_report(
         if paper_ratio is not None
         else f"the paper's Table 2 has no {method_label} row"
     )
+    features = reward_features(cfg.learner.obs_indices)
     reads = (
         f"{method_label} learns no reward"
         if cfg.method in POLICY_ONLY
-        else f"The reward reads {reward_features(cfg.learner.obs_indices)}"
+        else f"The reward reads {features}"
     )
     results = {
         "kind": cfg.kind,
@@ -65,7 +66,7 @@ def write_report(
         "seeds": cfg.seeds,
         "budget": cfg.budget,
         "episodes_per_evaluation": cfg.schedule.eval_episodes,
-        "reward_features": reward_features(cfg.learner.obs_indices),
+        "reward_features": features,
         "headline": headline,
         "results": {
             label: {mode: summary.to_json() for mode, summary in by_mode.items()}

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from rewards import storage
+from transfer.common.metrics import read_jsonl
 from transfer.errors import TransferError
 
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
@@ -377,11 +378,7 @@ def last_return(folder: Path) -> str:
     saved = storage.read_json(config) if config.exists() else {}
     total = saved.get("schedule", {}).get("irl_iterations", "?") if isinstance(saved, dict) else "?"
     last = ""
-    for line in metrics.read_text().splitlines():
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:  # a line cut by a kill
-            continue
+    for record in read_jsonl(metrics):
         if record.get("event") == "evaluation":
             last = f"{record.get('stage', '')} step {record['step']}: {sum(record['deterministic']) / len(record['deterministic']):.1f}"
         elif (
