@@ -318,6 +318,21 @@ def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_retu
     assert last_return(cell) == "ml_irl iteration 2/500: agent 4.0"
 
 
+def test_status_says_how_long_the_learner_stage_has_left_at_its_logged_rate(tmp_path) -> None:
+    from transfer.experiments.sweeps import last_return
+
+    cell = tmp_path / "cell"
+    cell.mkdir()
+    schedule = {"irl_iterations": 500, "sac_steps": 2500}
+    (cell / "config.json").write_text(json.dumps({"schedule": schedule}))
+    record = {"event": "learner", "method": "ml_irl", "iteration": 320, "agent_true_return": [1.0]}
+    (cell / "metrics.jsonl").write_text(json.dumps({**record, "env_steps_per_s": 125.0}))
+    # 180 iterations x 2,500 steps at 125 steps/s = 3,600 s
+    assert (
+        last_return(cell) == "ml_irl iteration 320/500: agent 1.0, about 1.0 h left in this stage"
+    )
+
+
 @pytest.mark.parametrize("spec", sorted((ROOT / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
 def test_every_committed_sweep_spec_passes_the_settings_check(spec: Path) -> None:
     import tomllib

@@ -376,7 +376,8 @@ def last_return(folder: Path) -> str:
         return ""
     config = folder / "config.json"
     saved = storage.read_json(config) if config.exists() else {}
-    total = saved.get("schedule", {}).get("irl_iterations", "?") if isinstance(saved, dict) else "?"
+    schedule = saved.get("schedule", {}) if isinstance(saved, dict) else {}
+    total = schedule.get("irl_iterations", "?")
     last = ""
     for record in read_jsonl(metrics):
         if record.get("event") == "evaluation":
@@ -388,7 +389,18 @@ def last_return(folder: Path) -> str:
         ):
             returns = record["agent_true_return"]
             last = f"{record['method']} iteration {record['iteration']}/{total}: agent {sum(returns) / len(returns):.1f}"
+            last += stage_eta(record, total, schedule.get("sac_steps"))
     return last
+
+
+def stage_eta(record: dict, total: object, sac_steps: object) -> str:
+    """ ", about H h left in this stage": the learner's iterations to go at its last logged rate
+    (``env_steps_per_s``, each member's SAC steps per second); empty when the log lacks it."""
+    rate = record.get("env_steps_per_s")
+    if not (isinstance(total, int) and isinstance(sac_steps, int) and rate):
+        return ""
+    hours = (total - record["iteration"]) * sac_steps / rate / 3600
+    return f", about {hours:.1f} h left in this stage" if hours > 0 else ""
 
 
 def status(folder: Path) -> str:
