@@ -318,7 +318,7 @@ def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_retu
     assert last_return(cell) == "ml_irl iteration 2/500: agent 4.0"
 
 
-def test_status_says_how_long_the_learner_stage_has_left_at_its_logged_rate(tmp_path) -> None:
+def test_status_bounds_the_time_the_learner_stage_has_left_by_its_logged_sac_rate(tmp_path) -> None:
     from transfer.experiments.sweeps import last_return
 
     cell = tmp_path / "cell"
@@ -329,7 +329,8 @@ def test_status_says_how_long_the_learner_stage_has_left_at_its_logged_rate(tmp_
     (cell / "metrics.jsonl").write_text(json.dumps({**record, "env_steps_per_s": 125.0}))
     # 180 iterations x 2,500 steps at 125 steps/s = 3,600 s
     assert (
-        last_return(cell) == "ml_irl iteration 320/500: agent 1.0, about 1.0 h left in this stage"
+        last_return(cell)
+        == "ml_irl iteration 320/500: agent 1.0, at least 1.0 h left in this stage (its SAC steps alone)"
     )
 
 

@@ -394,13 +394,14 @@ def last_return(folder: Path) -> str:
 
 
 def stage_eta(record: dict, total: object, sac_steps: object) -> str:
-    """ ", about H h left in this stage": the learner's iterations to go at its last logged rate
-    (``env_steps_per_s``, each member's SAC steps per second); empty when the log lacks it."""
+    """The learner's SAC steps to go at its last logged rate (``env_steps_per_s``, each member's
+    SAC steps per second), as ", at least H h left ...": reward steps, evaluations and checkpoints
+    come on top (about a quarter more in a paper-budget run). Empty when the log lacks a rate."""
     rate = record.get("env_steps_per_s")
     if not (isinstance(total, int) and isinstance(sac_steps, int) and rate):
         return ""
     hours = (total - record["iteration"]) * sac_steps / rate / 3600
-    return f", about {hours:.1f} h left in this stage" if hours > 0 else ""
+    return f", at least {hours:.1f} h left in this stage (its SAC steps alone)" if hours > 0 else ""
 
 
 def status(folder: Path) -> str:
