@@ -189,6 +189,23 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     assert [r.run for r in repeated] == ["seed0", "seed0"]
 
 
+def test_held_out_seeds_never_merge_with_the_tuning_seeds_of_the_same_setting(tmp_path) -> None:
+    runs = [
+        fake_run(
+            tmp_path / name,
+            "reward_transfer",
+            {"2_sac_learned_reward": [100.0, 200.0], "3_sac_true_reward": [400.0, 400.0]},
+            seeds=seeds,
+        )
+        for name, seeds in (("tuning", (0, 1)), ("held-out", (100, 101)), ("more", (2, 3)))
+    ]
+    rows = group([r for folder in runs for r in run_rows(folder)])
+    assert [(r.run, r.summary.seeds) for r in rows] == [
+        ("tuning +1", [0, 1, 2, 3]),
+        ("held-out", [100, 101]),
+    ]
+
+
 def test_budget_comparison_pairs_a_settings_quick_and_paper_ratios_seed_by_seed(tmp_path) -> None:
     from transfer.analysis.table import budget_comparison
 
@@ -283,7 +300,9 @@ def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(
     table.write_text(json.dumps([dataclasses.asdict(row)]))
     monkeypatch.setattr(report, "TABLE_2", table)
     note = report.paper_budget_note(quick)
-    assert "the `paper` budget gave 0.93, 95% CI [" in note and "seeds 100, 101, 102" in note
+    assert (
+        "the `paper` budget gave 0.93, 95% CI [" in note and "held-out seeds 100, 101, 102" in note
+    )
     assert "which both budgets ran" not in note  # no quick run on those seeds committed
     quick_run = fake_run(  # the same setting at the quick budget, on two of the paper's seeds
         tmp_path / "quick",

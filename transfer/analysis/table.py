@@ -145,13 +145,24 @@ def run_rows(run_dir: Path) -> list[Row]:
     return rows
 
 
+def seed_pool(seeds: list[int]) -> str:
+    """'tuning', 'held-out' (the final table's seeds) or 'other': pools a table never merges."""
+    from transfer.experiments.config import HELD_OUT_SEEDS, TUNING_SEEDS
+
+    for name, pool in (("tuning", TUNING_SEEDS), ("held-out", HELD_OUT_SEEDS)):
+        if set(seeds) <= set(pool):
+            return name
+    return "other"
+
+
 def group(rows: list[Row]) -> list[Row]:
     """Rows that differ only in their seeds (e.g. one run per seed) merged into one, in order
     of first appearance; a merged row's run is the first run's name with ``+K`` more. Runs that
-    share a seed and a setting are repeats (other code, other streams) and stay apart."""
+    share a seed and a setting are repeats (other code, other streams) and stay apart, and so do
+    the tuning and the held-out seeds (a result on the one is no evidence on the other)."""
     groups: list[tuple[tuple, list[Row]]] = []
     for row in rows:
-        key = (row.kind, row.budget, row.changes, row.readout)
+        key = (row.kind, row.budget, row.changes, row.readout, seed_pool(row.summary.seeds))
         fits = [
             members
             for k, members in groups

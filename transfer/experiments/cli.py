@@ -20,6 +20,7 @@ from transfer.cli import (
 from transfer.experiments.config import (
     BUDGETS,
     DEFAULT_DEMOS,
+    HELD_OUT_SEEDS,
     REFUSED,
     TUNING_SEEDS,
     ConfigError,
@@ -51,7 +52,7 @@ def add_common_arguments(parser: ArgumentParser, kind: str) -> None:
         nargs="+",
         default=list(TUNING_SEEDS),
         help="seeds, trained together as one population (the six tuning seeds by default; "
-        "the final table's held-out seeds are 100-105)",
+        f"the final table's held-out seeds are {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]})",
     )
     parser.add_argument(
         "--budget",

@@ -34,8 +34,10 @@ class ExperimentError(TransferError):
 DEFAULT_DEMOS = assets.path("experts/custom_ant/demos.safetensors")
 
 MODES = ("deterministic", "stochastic")
-#: Seeds that settings are chosen on; the final table runs once on seeds 100-105, never tuned on.
+#: Seeds that settings are chosen on.
 TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
+#: Seeds the final table runs on once, with the default configuration; never tuned on.
+HELD_OUT_SEEDS = (100, 101, 102, 103, 104, 105)
 
 #: The paper's Table 2 (one expert trajectory, Custom-Ant -> Disabled-Ant): each method's true
 #: return in Disabled-Ant per experiment; GAIL and BC have no row there.

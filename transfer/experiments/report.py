@@ -176,7 +176,7 @@ def paper_budget_note(cfg) -> str:
     """What the ``paper`` budget gave with this run's settings, from the committed Table 2 rows."""
     import dataclasses
 
-    from transfer.analysis.table import changes
+    from transfer.analysis.table import changes, seed_pool
 
     ours = changes(dataclasses.asdict(cfg))
     rows = storage.read_json(TABLE_2) if TABLE_2.is_file() else []
@@ -194,9 +194,11 @@ def paper_budget_note(cfg) -> str:
         interval = (
             f", 95% CI [{s['interval'][0]:.2f}, {s['interval'][1]:.2f}]" if s["interval"] else ""
         )
+        pool = seed_pool(s["seeds"])
         notes.append(
-            f"{s['ratio']:.2f}{interval}, worst seed {s['worst']:.2f} ({row['readout']}, seeds "
-            f"{', '.join(map(str, s['seeds']))}, run {row['run']})"
+            f"{s['ratio']:.2f}{interval}, worst seed {s['worst']:.2f} ({row['readout']}, "
+            f"{'' if pool == 'other' else pool + ' '}seeds {', '.join(map(str, s['seeds']))}, "
+            f"run {row['run']})"
         )
     return (
         f"Budget `{cfg.budget}` is not the paper's; with these settings the `paper` budget gave "
