@@ -2,11 +2,14 @@
 
 ``write_checkpoint(root, name, write)`` lets ``write`` fill ``root/name`` (several files, written
 in any order), then atomically points ``root/latest.json`` at it and deletes older checkpoints.
-A kill at any moment leaves ``latest.json`` naming a complete checkpoint (or none yet).
+A kill at any moment leaves ``latest.json`` naming a complete checkpoint (or none yet). A full
+disk is not fatal: the partial checkpoint is removed and the previous one stays current, so that
+a run of hours goes on (its caller says so) and tries again at its next checkpoint.
 """
 
 from __future__ import annotations
 
+import errno
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -14,19 +17,33 @@ from pathlib import Path
 from rewards import storage
 
 POINTER = "latest.json"
+#: OSError numbers of a full disk or quota.
+NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 
 
-def write_checkpoint(root: Path, name: str, write: Callable[[Path], None]) -> Path:
+def write_checkpoint(root: Path, name: str, write: Callable[[Path], None]) -> Path | None:
+    """``root/name`` filled by ``write`` and made current; None when the disk was full (the
+    previous checkpoint, if any, stays current)."""
     root = Path(root)
     folder = root / name
     shutil.rmtree(folder, ignore_errors=True)  # a partial one from an interrupted attempt
-    folder.mkdir(parents=True)
-    write(folder)
-    storage.atomic_write_json(root / POINTER, {"checkpoint": name})
+    try:
+        folder.mkdir(parents=True)
+        write(folder)
+        storage.atomic_write_json(root / POINTER, {"checkpoint": name})
+    except OSError as error:
+        if error.errno not in NO_SPACE:
+            raise
+        shutil.rmtree(folder, ignore_errors=True)
+        return None
     for other in root.iterdir():
         if other.is_dir() and other.name != name:
             shutil.rmtree(other, ignore_errors=True)
     return folder
+
+
+def no_space_message(name: str) -> str:
+    return f"checkpoint {name} not written: no space left on the disk; going on from the last one"
 
 
 def latest_checkpoint(root: Path) -> Path | None:
