@@ -21,6 +21,11 @@ class UsageError(Exception):
     """Bad input found after parsing (a missing file, an incompatible artifact...)."""
 
 
+def say(message: str) -> None:
+    """A command's progress message, on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows an option's default where it has one that its help does not already state."""
 

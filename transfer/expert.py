@@ -33,8 +33,9 @@ from transfer.cli import (
     non_negative,
     positive,
     run,
+    say,
 )
-from transfer.common.checkpoint import latest_checkpoint, no_space_message, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import (
     EXPERT_CURVE_SEED,
@@ -139,8 +140,7 @@ def main(args) -> int:
             agent.save(folder / "sac")
             storage.atomic_write_json(folder / "progress.json", progress)
 
-        if write_checkpoint(out / "checkpoints", f"step-{agent.steps}", write) is None:
-            print(no_space_message(f"step-{agent.steps}"), file=sys.stderr)
+        write_checkpoint(out / "checkpoints", f"step-{agent.steps}", write, say)
         storage.atomic_write_bytes(
             out / "learning_curve.jsonl",
             "".join(json.dumps(p) + "\n" for p in progress["curve"]).encode(),

@@ -34,8 +34,9 @@ from transfer.cli import (
     non_negative,
     positive,
     run,
+    say,
 )
-from transfer.common.checkpoint import latest_checkpoint, no_space_message, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import HELD_OUT_SEED, Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS, env_shape
@@ -174,9 +175,9 @@ def main(args) -> int:
     def after(learner: RewardLearner, metrics) -> None:
         log({"event": "learner", "method": args.method, **metrics})
         if learner.iteration % 10 == 0 or learner.iteration == args.iterations:
-            name = f"iteration-{learner.iteration}"
-            if write_checkpoint(out / "checkpoints", name, learner.save) is None:
-                print(no_space_message(name), file=sys.stderr)
+            write_checkpoint(
+                out / "checkpoints", f"iteration-{learner.iteration}", learner.save, say
+            )
 
     learner.learn(
         max(0, args.iterations - learner.iteration),

@@ -21,9 +21,14 @@ POINTER = "latest.json"
 NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 
 
-def write_checkpoint(root: Path, name: str, write: Callable[[Path], None]) -> Path | None:
+def write_checkpoint(
+    root: Path,
+    name: str,
+    write: Callable[[Path], None],
+    say: Callable[[str], None] | None = None,
+) -> Path | None:
     """``root/name`` filled by ``write`` and made current; None when the disk was full (the
-    previous checkpoint, if any, stays current)."""
+    previous checkpoint, if any, stays current; ``say`` is told so)."""
     root = Path(root)
     folder = root / name
     shutil.rmtree(folder, ignore_errors=True)  # a partial one from an interrupted attempt
@@ -35,15 +40,15 @@ def write_checkpoint(root: Path, name: str, write: Callable[[Path], None]) -> Pa
         if error.errno not in NO_SPACE:
             raise
         shutil.rmtree(folder, ignore_errors=True)
+        if say is not None:
+            say(
+                f"checkpoint {name} not written: no space left on the disk; going on from the last one"
+            )
         return None
     for other in root.iterdir():
         if other.is_dir() and other.name != name:
             shutil.rmtree(other, ignore_errors=True)
     return folder
-
-
-def no_space_message(name: str) -> str:
-    return f"checkpoint {name} not written: no space left on the disk; going on from the last one"
 
 
 def latest_checkpoint(root: Path) -> Path | None:

@@ -28,7 +28,7 @@ from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
 from transfer.analysis.agreement import REWARD_COPIES, save_policies
-from transfer.common.checkpoint import latest_checkpoint, no_space_message, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, RECORD_SEED, Demonstrations, evaluate
 from transfer.experiments.config import ExperimentError, PipelineConfig
 from transfer.experiments.folders import Run
@@ -137,8 +137,7 @@ def train_and_evaluate(
             agent.save(checkpoint / "sac")  # buffer included: an exact resume
             storage.atomic_write_json(checkpoint / "curve.json", curve)
 
-        if write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write) is None:
-            run.say(f"{stage}: {no_space_message(f'step-{agent.steps}')}")
+        write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write, run.say)
         run.wall_time()
         run.say(
             f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
@@ -301,9 +300,9 @@ def learner_stage(
                 learner.save(checkpoint, with_buffer=not last)
                 storage.atomic_write_json(checkpoint / "curve.json", curve)
 
-            name = f"iteration-{learner.iteration}"
-            if write_checkpoint(folder / "checkpoints", name, write) is None:
-                run.say(f"{stage}: {no_space_message(name)}")
+            write_checkpoint(
+                folder / "checkpoints", f"iteration-{learner.iteration}", write, run.say
+            )
             run.wall_time()
 
     learner.learn(
