@@ -344,6 +344,11 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
                 "agent_true_return": [value, -value],
                 "reward_expert": [value, value],
                 "reward_agent": [0.0, 1.0],
+                "reward_pull": {
+                    "loss": [100.0, 10.0],
+                    "grad_penalty": [value, 0.0],
+                    "weight_decay": [0.01, 0.01],
+                },
             }
         )
 
@@ -360,6 +365,8 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     assert iterations.tolist() == [1, 2, 3] and returns.tolist() == [[1, -1], [2, -2], [3, -3]]
     gap = panels["reward gap: expert - agent states"][1]
     assert gap.tolist() == [[1, 0], [2, 1], [3, 2]]
+    pull = panels["regularizers' pull / loss's"][1]  # (penalty + decay) / loss, per member
+    np.testing.assert_allclose(pull, [[0.0101, 0.001], [0.0201, 0.001], [0.0301, 0.001]])
     assert "exported reward's spread" not in panels  # not logged: left out, not invented
     plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
     assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -128,6 +128,38 @@ def test_gradient_penalty_flattens_the_reward(demos) -> None:
     assert history[0]["reward_grad_penalty"][0] > 0
 
 
+def test_logged_pull_of_each_term_is_the_norm_of_its_gradient(demos) -> None:
+    def first_step(**options) -> tuple[dict, list[torch.Tensor], list[torch.Tensor]]:
+        learner = MLIRL("Pendulum-v1", demos, [0, 1], config(**options))
+        seen = {}
+        step = learner.optimizer.step
+
+        def capture() -> None:  # what Adam is about to apply, and the weights it applies it to
+            seen["grads"] = [p.grad.clone() for p in learner.net.parameters]
+            seen["params"] = [p.detach().clone() for p in learner.net.parameters]
+            step()
+
+        learner.optimizer.step = capture
+        history = []
+        learner.learn(1, log=history.append)
+        return history[0]["reward_pull"], seen["grads"], seen["params"]
+
+    def norms(tensors) -> np.ndarray:
+        return np.sqrt(sum(t.pow(2).flatten(1).sum(1) for t in tensors).numpy())
+
+    # The first iteration's samples do not depend on the regularizers, so the plain run's gradient
+    # is the loss's and the difference of the two runs' gradients is the penalty's.
+    plain, loss_grads, _ = first_step(reward_weight_decay=0.0)
+    pull, grads, params = first_step(reward_grad_penalty=30.0, reward_weight_decay=0.5)
+    np.testing.assert_allclose(plain["loss"], norms(loss_grads), rtol=1e-5)
+    assert plain["grad_penalty"] == [0.0, 0.0] and plain["weight_decay"] == [0.0, 0.0]
+    np.testing.assert_allclose(pull["loss"], plain["loss"], rtol=1e-5)
+    penalty = [g - g0 for g, g0 in zip(grads, loss_grads, strict=True)]
+    assert (norms(penalty) > 0).all()
+    np.testing.assert_allclose(pull["grad_penalty"], norms(penalty), rtol=1e-4)
+    np.testing.assert_allclose(pull["weight_decay"], 0.5 * norms(params), rtol=1e-5)
+
+
 def test_input_normalization_uses_the_expert_states(demos, tmp_path) -> None:
     learner = MLIRL("Pendulum-v1", demos, [0], config(reward_input_norm=True)).learn(1)
     states = demos.observations.reshape(-1, 3)

@@ -9,7 +9,10 @@ sharpened, and whether it is the reward or the agent that lags:
     reward gap                mean r(s) on expert states - mean r(s) on agent states (the loss's
                               two terms): for ML-IRL's linear loss it grows without bound unless
                               the agent catches up or the reward is regularized;
-    exported_reward_std       the spread of the exported reward over the gradient's states.
+    exported_reward_std       the spread of the exported reward over the gradient's states;
+    reward_pull               how hard the gradient penalty and the weight decay pull the reward's
+                              weights, relative to the loss (norms of their grad_theta): a
+                              regularizer far below 1 there does not act, whatever its setting.
 
 A run resumed from a checkpoint logs the iterations after that checkpoint again; the last
 record of an iteration is the one the finished run went through.
@@ -25,15 +28,23 @@ import numpy as np
 from transfer.common.metrics import read_jsonl
 from transfer.errors import TransferError
 
-#: (title, function of a record giving one value per member), in the order they are plotted.
+
+def _regularizers_pull(record: dict[str, Any]) -> np.ndarray:
+    pull = record["reward_pull"]
+    return np.add(pull["grad_penalty"], pull["weight_decay"]) / np.maximum(pull["loss"], 1e-12)
+
+
+#: (title, function of a record giving one value per member, y scale), in the order plotted.
 PANELS = (
-    ("agent's true return", lambda r: r["agent_true_return"]),
-    ("learned vs true reward, per-step r", lambda r: r["learned_true_correlation"]),
+    ("agent's true return", lambda r: r["agent_true_return"], "linear"),
+    ("learned vs true reward, per-step r", lambda r: r["learned_true_correlation"], "linear"),
     (
         "reward gap: expert - agent states",
         lambda r: np.subtract(r["reward_expert"], r["reward_agent"]),
+        "linear",
     ),
-    ("exported reward's spread", lambda r: r["exported_reward_std"]),
+    ("exported reward's spread", lambda r: r["exported_reward_std"], "linear"),
+    ("regularizers' pull / loss's", _regularizers_pull, "log"),
 )
 
 
@@ -60,7 +71,7 @@ def learner_records(run_dir: Path) -> dict[str, list[dict[str, Any]]]:
 def curves(records: list[dict[str, Any]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per panel: iterations (K,) and values (K, members); panels a method does not log are left out."""
     out = {}
-    for title, value in PANELS:
+    for title, value, _ in PANELS:
         try:
             rows = [(r["iteration"], np.asarray(value(r), dtype=float)) for r in records]
         except KeyError:
@@ -83,10 +94,11 @@ def plot_learning(
     )
     for row, (label, records) in enumerate(runs.items()):
         panels = curves(records)
-        for col, (title, _) in enumerate(PANELS):
+        for col, (title, _, scale) in enumerate(PANELS):
             ax = axes[row, col]
             if title in panels:
                 iterations, values = panels[title]
+                ax.set_yscale(scale)
                 for k in range(values.shape[1]):
                     seed = seeds[label][k] if k < len(seeds[label]) else k
                     ax.plot(

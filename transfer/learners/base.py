@@ -432,6 +432,36 @@ class RewardLearner:
         (grad,) = torch.autograd.grad(self.reward(obs, actions).sum(), obs, create_graph=True)
         return grad.pow(2).sum(-1).mean(-1)
 
+    def _pull(self, penalty: torch.Tensor) -> dict[str, list[float]]:
+        """Add lambda grad_theta penalty to the loss's gradients (already in ``.grad``) and return,
+        per member, how hard each term pulls the reward's weights: the norms of grad_theta of the
+        loss, of lambda * penalty and of Adam's L2 term wd * theta (coupled: it joins the gradient).
+
+        A regularizer acts only as far as its pull compares with the loss's: ML-IRL's loss sums T
+        steps, so a lambda or a weight decay that would be strong against a per-state loss can be
+        negligible against it."""
+        params = self.net.parameters
+        loss_grads = [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
+        penalty_grads = [torch.zeros_like(p) for p in params]
+        if self.config.reward_grad_penalty:
+            grads = torch.autograd.grad(
+                (self.config.reward_grad_penalty * penalty).sum(), params, allow_unused=True
+            )
+            for p, total, g in zip(params, penalty_grads, grads, strict=True):
+                if g is not None:
+                    total += g
+                    p.grad = g if p.grad is None else p.grad + g
+
+        def norms(tensors: list[torch.Tensor]) -> list[float]:
+            squares = sum(t.detach().pow(2).flatten(1).sum(1) for t in tensors)
+            return squares.sqrt().tolist()
+
+        return {
+            "loss": norms(loss_grads),
+            "grad_penalty": norms(penalty_grads),
+            "weight_decay": norms([self.config.reward_weight_decay * p for p in params]),
+        }
+
     def step(self) -> dict[str, Any]:
         """One iteration for every member; returns its metrics."""
         cfg = self.config
@@ -467,7 +497,8 @@ class RewardLearner:
         self.optimizer.zero_grad(set_to_none=True)
         if self.extra_optimizer:
             self.extra_optimizer.zero_grad(set_to_none=True)
-        (loss + cfg.reward_grad_penalty * penalty).sum().backward()
+        loss.sum().backward()
+        pull = self._pull(penalty)
         self.optimizer.step()
         if self.extra_optimizer:
             self.extra_optimizer.step()
@@ -493,6 +524,7 @@ class RewardLearner:
             "env_steps": self.agent.steps,
             "reward_loss": loss.detach().tolist(),
             "reward_grad_penalty": penalty.detach().tolist(),
+            "reward_pull": pull,
             "reward_std": [s for _, s in self.last_stats],
             "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
             "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
