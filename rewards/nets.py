@@ -110,6 +110,19 @@ def mlp(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def unclamped(
+    spec: RewardSpec,
+    weights: list[torch.Tensor],
+    biases: list[torch.Tensor],
+    obs: torch.Tensor,
+    actions: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """MLP(x), before the clamp and the output standardization: shape obs.shape[:-1]. Weights
+    are (in, out) or, for a population, (N, in, out) with obs (N, batch, obs_dim); biases (out,)
+    or (N, 1, out)."""
+    return mlp(list(zip(weights, biases, strict=True)), features(spec, obs, actions)).squeeze(-1)
+
+
 def forward(
     spec: RewardSpec,
     weights: list[torch.Tensor],
@@ -117,9 +130,8 @@ def forward(
     obs: torch.Tensor,
     actions: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Rewards of shape obs.shape[:-1]. Weights are (in, out) or, for a population, (N, in, out)
-    with obs (N, batch, obs_dim); biases (out,) or (N, 1, out)."""
-    x = mlp(list(zip(weights, biases, strict=True)), features(spec, obs, actions)).squeeze(-1)
+    """Rewards of shape obs.shape[:-1] (shapes as in ``unclamped``)."""
+    x = unclamped(spec, weights, biases, obs, actions)
     if spec.clamp is not None:
         x = x.clamp(-spec.clamp, spec.clamp)
     if spec.out_shift != 0.0 or spec.out_scale != 1.0:
@@ -165,6 +177,14 @@ class RewardNet(nn.Module):
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
         return forward(self.spec, list(self.weights), list(self.biases), obs, actions)
+
+    def clamp_side(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """+1 where the output sits on the upper clamp, -1 on the lower, 0 elsewhere (all 0
+        without a clamp): where the reward's gradient is zero. Shape obs.shape[:-1]."""
+        raw = unclamped(self.spec, list(self.weights), list(self.biases), obs, actions)
+        if self.spec.clamp is None:
+            return torch.zeros_like(raw)
+        return (raw >= self.spec.clamp).float() - (raw <= -self.spec.clamp).float()
 
     def tensors(self) -> dict[str, torch.Tensor]:
         named = {f"weight_{i}": w for i, w in enumerate(self.weights)}

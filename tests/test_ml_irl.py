@@ -160,6 +160,18 @@ def test_logged_pull_of_each_term_is_the_norm_of_its_gradient(demos) -> None:
     np.testing.assert_allclose(pull["weight_decay"], 0.5 * norms(params), rtol=1e-5)
 
 
+def test_logged_clamp_shares_follow_the_clamp(demos) -> None:
+    def shares(clamp: float | None) -> tuple[list[float], list[float]]:
+        history = []
+        MLIRL("Pendulum-v1", demos, [0, 1], config(reward_clamp=clamp)).learn(1, log=history.append)
+        return history[0]["expert_on_clamp"], history[0]["agent_on_clamp"]
+
+    # a fresh reward's outputs are small: none on a clamp of 10, nearly all on one of 1e-6
+    assert shares(10.0) == ([0.0, 0.0], [0.0, 0.0])
+    assert min(min(s) for s in shares(1e-6)) > 0.9
+    assert shares(None) == ([0.0, 0.0], [0.0, 0.0])
+
+
 def test_input_normalization_uses_the_expert_states(demos, tmp_path) -> None:
     learner = MLIRL("Pendulum-v1", demos, [0], config(reward_input_norm=True)).learn(1)
     states = demos.observations.reshape(-1, 3)

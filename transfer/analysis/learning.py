@@ -12,7 +12,10 @@ sharpened, and whether it is the reward or the agent that lags:
     exported_reward_std       the spread of the exported reward over the gradient's states;
     reward_pull               how hard the gradient penalty and the weight decay pull the reward's
                               weights, relative to the loss (norms of their grad_theta): a
-                              regularizer far below 1 there does not act, whatever its setting.
+                              regularizer far below 1 there does not act, whatever its setting;
+    expert_on_clamp           the share of the expert's states at which the reward sits on its
+                              output clamp, where its gradient is zero: the loss then can only
+                              push the agent's states down.
 
 A run resumed from a checkpoint logs the iterations after that checkpoint again; the last
 record of an iteration is the one the finished run went through.
@@ -45,6 +48,7 @@ PANELS = (
     ),
     ("exported reward's spread", lambda r: r["exported_reward_std"], "linear"),
     ("regularizers' pull / loss's", _regularizers_pull, "log"),
+    ("expert states on the reward's clamp", lambda r: r["expert_on_clamp"], "linear"),
 )
 
 

@@ -235,6 +235,13 @@ class PopulationNet:
                 p.copy_(tensors[f"{prefix}{i}"])
 
 
+def on_clamp(rewards: torch.Tensor, clamp: float | None) -> list[float]:
+    """Per member, the share of (clamped) rewards (N, ...) that sit on either bound."""
+    if clamp is None:
+        return [0.0] * rewards.shape[0]
+    return (rewards.detach().abs() >= clamp).flatten(1).float().mean(1).tolist()
+
+
 class RewardLearner:
     """A method that learns a reward around SAC, for a population of seeds (see the module
     docstring). Subclasses set ``method``, implement ``loss`` and, where SAC trains on
@@ -525,6 +532,9 @@ class RewardLearner:
             "reward_loss": loss.detach().tolist(),
             "reward_grad_penalty": penalty.detach().tolist(),
             "reward_pull": pull,
+            # where the reward's gradient is zero: its outputs on the clamp (0 without one)
+            "expert_on_clamp": on_clamp(r_expert, self.spec.clamp),
+            "agent_on_clamp": on_clamp(r_agent, self.spec.clamp),
             "reward_std": [s for _, s in self.last_stats],
             "reward_expert": r_expert.detach().mean((1, 2)).tolist(),
             "reward_agent": r_agent.detach().mean((1, 2)).tolist(),
