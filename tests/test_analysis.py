@@ -374,3 +374,19 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     (tmp_path / "empty" / "metrics.jsonl").write_text(json.dumps({"event": "train"}) + "\n")
     with pytest.raises(LearningError, match="no learner iterations"):
         learner_records(tmp_path / "empty")
+
+
+def test_clamp_shares_count_the_states_on_each_bound_before_the_output_standardization() -> None:
+    import torch
+
+    from rewards.nets import RewardNet, RewardSpec
+    from transfer.analysis.attribution import clamp_shares
+
+    spec = RewardSpec(inputs="state", obs_dim=2, act_dim=1, hidden=(), clamp=10.0)
+    weight = torch.tensor([[100.0], [0.0]])  # r = clamp(100 x_0, -10, 10)
+    states = np.array([[-1.0, 0.0], [-0.05, 0.0], [0.5, 3.0], [2.0, 0.0]])
+    for standardized in (spec, dataclasses.replace(spec, out_shift=4.0, out_scale=0.1)):
+        net = RewardNet(standardized, [weight], [torch.zeros(1)])
+        assert clamp_shares(net, {"s": states}) == {"s": (0.5, 0.25)}
+    unclamped = RewardNet(dataclasses.replace(spec, clamp=None), [weight], [torch.zeros(1)])
+    assert clamp_shares(unclamped, {"s": states}) == {"s": (0.0, 0.0)}

@@ -191,8 +191,14 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
         env=empty,
     )
     assert inspected.returncode == 0, inspected.stderr
-    shares = json.loads((copy / "inspect.json").read_text())["groups"]
+    inspection = json.loads((copy / "inspect.json").read_text())
+    shares = inspection["groups"]
     assert len(shares) == 2 and sum(shares[0].values()) == pytest.approx(1.0)
+    # each reward's clamp shares on the expert's states and on each destination policy's
+    assert [set(c) for c in inspection["on_clamp"]] == [
+        {"the expert's (source)", *inspection["policies"]}
+    ] * 2
+    assert "on their output clamp" in (copy / "inspect.md").read_text()
     # The view of where seed 1's reward goes wrong: both destination policies along an episode,
     # and heatmaps on the two entries that carry most of its disagreement.
     entities = {}

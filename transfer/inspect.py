@@ -28,7 +28,15 @@ import envs
 from envs.ant import OBSERVATION_NAMES
 from rewards import storage
 from transfer.analysis.agreement import run_config, run_rewards, stage_policies
-from transfer.analysis.attribution import GROUPS, Attribution, attribute, markdown, per_state
+from transfer.analysis.attribution import (
+    GROUPS,
+    Attribution,
+    attribute,
+    clamp_markdown,
+    clamp_shares,
+    markdown,
+    per_state,
+)
 from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.common.rollouts import INSPECT_SEED, Demonstrations, rollout
 from transfer.methods import stage_label
@@ -141,12 +149,12 @@ def _color(k: int) -> tuple[float, float, float]:
     return matplotlib.colormaps["tab10"](k % 10)[:3]
 
 
-def expert_mean_state(config: dict) -> np.ndarray:
-    """The reference state: the mean of the run's expert states (the shipped expert's when the
-    run's file is not on this machine)."""
+def expert_states(config: dict) -> np.ndarray:
+    """The run's expert states (S, obs) (the shipped expert's when the run's file is not on this
+    machine); their mean is the attribution's reference state."""
     demos = Demonstrations.load(assets.locate(config["demos"]))
     episodes = config.get("demo_episodes") or demos.episodes
-    return demos.observations[:episodes].reshape(-1, demos.observations.shape[-1]).mean(0)
+    return demos.observations[:episodes].reshape(-1, demos.observations.shape[-1])
 
 
 def build_parser() -> ArgumentParser:
@@ -192,8 +200,10 @@ def main(args) -> int:
     if not states:
         raise UsageError(f"{args.run_dir}: no finished destination stage with policies")
     everything = np.concatenate(list(states.values()))
-    reference = expert_mean_state(config)
+    expert = expert_states(config)
+    reference = expert.mean(0)
     attributions = [attribute(net, everything, reference) for net in nets]
+    on_clamp = [clamp_shares(net, {"the expert's (source)": expert, **states}) for net in nets]
     lines = [
         f"## Where the learned rewards disagree with the true reward in {envs.resolve_env_id(config['dst'])}",
         "",
@@ -202,6 +212,13 @@ def main(args) -> int:
         "from the expert's mean state (shares sum to 1; negative: that group pulls against the disagreement).",
         "",
         markdown(refs, attributions),
+        "",
+        "### Where the learned rewards sit on their output clamp",
+        "",
+        "Shares of each set of states at the upper / lower clamp, where the reward's gradient is zero "
+        "(an ML-IRL step then no longer raises it there; 0.00 / 0.00 for a reward without a clamp).",
+        "",
+        clamp_markdown(refs, on_clamp),
     ]
     (run_dir / "inspect.md").write_text("\n".join(lines) + "\n")
     storage.atomic_write_json(
@@ -218,6 +235,9 @@ def main(args) -> int:
                 for a in attributions
             ],
             "group_entries": GROUPS,
+            "on_clamp": [
+                {k: {"upper": u, "lower": lo} for k, (u, lo) in c.items()} for c in on_clamp
+            ],
         },
     )
     print("\n".join(lines))

@@ -158,3 +158,33 @@ def markdown(labels: Sequence[str], attributions: Sequence[Attribution]) -> str:
         + " |"
     )
     return "\n".join(lines)
+
+
+def clamp_shares(net: RewardNet, states: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    """Per set of states (label -> (S, obs)): the shares of them at which the reward sits on its
+    upper and on its lower output clamp. There its gradient is zero: an ML-IRL step no longer
+    raises it on expert states that sit on the upper clamp, only lowers it on agent states."""
+    with torch.no_grad():
+        sides = {
+            label: net.clamp_side(torch.as_tensor(s, dtype=torch.float32))
+            for label, s in states.items()
+        }
+    return {
+        label: (float((side > 0).float().mean()), float((side < 0).float().mean()))
+        for label, side in sides.items()
+    }
+
+
+def clamp_markdown(labels: Sequence[str], shares: Sequence[dict[str, tuple[float, float]]]) -> str:
+    """A table: one column per reward, one row per set of states, "upper / lower" shares."""
+    lines = [
+        "| states | " + " | ".join(f"`{label}`" for label in labels) + " |",
+        "|---|" + "---|" * len(labels),
+    ]
+    for name in shares[0]:
+        lines.append(
+            f"| {name} | "
+            + " | ".join(f"{s[name][0]:.2f} / {s[name][1]:.2f}" for s in shares)
+            + " |"
+        )
+    return "\n".join(lines)
