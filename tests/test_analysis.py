@@ -334,6 +334,7 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     import gzip
 
     from transfer.analysis.learning import LearningError, curves, learner_records, plot_learning
+    from transfer.analysis.learning import markdown as learning_markdown
 
     def record(iteration: int, value: float) -> str:
         return json.dumps(
@@ -349,6 +350,7 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
                     "grad_penalty": [value, 0.0],
                     "weight_decay": [0.01, 0.01],
                 },
+                "expert_on_clamp": [0.1 * value, 0.0],
             }
         )
 
@@ -367,6 +369,13 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     assert gap.tolist() == [[1, 0], [2, 1], [3, 2]]
     pull = panels["regularizers' pull / loss's"][1]  # (penalty + decay) / loss, per member
     np.testing.assert_allclose(pull, [[0.0101, 0.001], [0.0201, 0.001], [0.0301, 0.001]])
+    # the report's table: the last iteration per seed; seed 7's reward is on its clamp on 30% of
+    # the expert's states (over the 25% mark), seed 8's on none
+    table = learning_markdown(stages, [7, 8])
+    assert "iteration 3" in table and "| 7 | 3 | 0.3 | 0.0301 |" in table
+    assert "output clamp on many of the expert's states** for seeds 7 (30%):" in table
+    calm = [dict(r, expert_on_clamp=[0.2, 0.0]) for r in stages["1_ml_irl_source"]]
+    assert "many of the expert's states" not in learning_markdown({"s": calm}, [7, 8])
     assert "exported reward's spread" not in panels  # not logged: left out, not invented
     plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
     assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

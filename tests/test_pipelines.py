@@ -95,6 +95,10 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if '"event": "learner"' in (run_dir / "metrics.jsonl").read_text():
         assert (run_dir / "learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (
+            "| seed | reward gap: expert - agent states | expert states on the reward's clamp |"
+            in report
+        )
     exported = json.loads((run_dir / "rewards.json").read_text())
     for ref in exported["rewards"]:  # the learned rewards are in the registry, intact
         metadata = Registry().load(ref).metadata

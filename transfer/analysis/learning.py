@@ -115,3 +115,55 @@ def plot_learning(
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
+
+
+#: A seed whose reward sits on its clamp on more of the expert's states than this is flagged.
+CLAMPED_WARNING = 0.25
+
+
+def markdown(stages: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
+    """Per learner stage, its last iteration per seed: the reward gap, the share of the expert's
+    states on the reward's clamp and the regularizers' pull over the loss's, and a warning for
+    the seeds whose reward sits on its clamp on many expert states (there it no longer learns)."""
+    lines = []
+    for stage, records in stages.items():
+        last = records[-1]
+        panels = {title: values[-1] for title, (_, values) in curves([last]).items()}
+        columns = [
+            (title, panels[title])
+            for title in (
+                "reward gap: expert - agent states",
+                "expert states on the reward's clamp",
+                "regularizers' pull / loss's",
+            )
+            if title in panels
+        ]
+        if not columns:
+            continue
+        lines += [
+            f"Learner `{stage}`, iteration {last['iteration']} (`learning.png` has every iteration):",
+            "",
+            "| seed | " + " | ".join(title for title, _ in columns) + " |",
+            "|---|" + "---|" * len(columns),
+        ]
+        for k, seed in enumerate(seeds):
+            lines.append(f"| {seed} | " + " | ".join(f"{v[k]:.3g}" for _, v in columns) + " |")
+        clamped = panels.get("expert states on the reward's clamp")
+        flagged = (
+            []
+            if clamped is None
+            else [
+                f"{seed} ({share:.0%})"
+                for seed, share in zip(seeds, clamped, strict=True)
+                if share > CLAMPED_WARNING
+            ]
+        )
+        if flagged:
+            lines += [
+                "",
+                f"**The reward sits on its output clamp on many of the expert's states** for seeds "
+                f"{', '.join(flagged)}: its gradient is zero there, so the loss can only push the agent's "
+                "states down (`learner.reward_clamp`).",
+            ]
+        lines.append("")
+    return "\n".join(lines).rstrip()

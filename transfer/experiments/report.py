@@ -19,6 +19,7 @@ from transfer import __version__
 from transfer.analysis.agreement import markdown as agreement_markdown
 from transfer.analysis.agreement import run_agreement
 from transfer.analysis.learning import LearningError, learner_records, plot_learning
+from transfer.analysis.learning import markdown as learning_markdown
 from transfer.analysis.stats import ratio_summary
 from transfer.experiments.config import MODES, PAPER_GROUND_TRUTH, PAPER_TABLE_2
 from transfer.experiments.folders import Run
@@ -149,6 +150,12 @@ def write_report(
     if extra.get("rewards"):  # a policy-only method (BC) has no reward to compare with the true one
         agreement = run_agreement(run.dir, episodes=min(5, cfg.schedule.eval_episodes))
         lines += ["", agreement_markdown(agreement)]
+    try:  # a transferred registry reward (``--reward``) has no learner stage
+        stages = learner_records(run.dir)
+    except LearningError:
+        stages = {}
+    if stages and (learning := learning_markdown(stages, list(cfg.seeds))):
+        lines += ["", learning]
     (run.dir / "report.md").write_text("\n".join(lines) + "\n")
     plot_curves(
         run.dir / "curves.png",
@@ -156,15 +163,12 @@ def write_report(
         {label: r["curve"] for label, r in readouts.items()},
         baseline["curve"],
     )
-    try:  # a transferred registry reward (``--reward``) has no learner stage
-        stages = learner_records(run.dir)
-    except LearningError:
-        return results
-    plot_learning(
-        run.dir / "learning.png",
-        {f"{cfg.method}, {stage}": records for stage, records in stages.items()},
-        {f"{cfg.method}, {stage}": list(cfg.seeds) for stage in stages},
-    )
+    if stages:
+        plot_learning(
+            run.dir / "learning.png",
+            {f"{cfg.method}, {stage}": records for stage, records in stages.items()},
+            {f"{cfg.method}, {stage}": list(cfg.seeds) for stage in stages},
+        )
     return results
 
 
