@@ -92,6 +92,12 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     paper = {"reward_transfer": {"ml_irl": "0.59 for ML-IRL", "airl": "0.41 for AIRL"}}
     paper["data_transfer"] = {"ml_irl": "0.69 for ML-IRL", "airl": "-0.02 for AIRL"}
     assert f"the paper reports {paper[kind][method]}" in report.splitlines()[2]  # its own row
+    if kind == "reward_transfer":  # Table 1's measure: the method's agent in the source env
+        source = results["source_agent"]
+        assert (
+            source["env"] == "transfer/CustomAnt-v0" and len(source["final"]["deterministic"]) == 2
+        )
+        assert "transfer/CustomAnt-v0 itself" in report and "of the expert's return" in report
     assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if '"event": "learner"' in (run_dir / "metrics.jsonl").read_text():
         assert (run_dir / "learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

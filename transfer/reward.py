@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import sys
 
+import envs
 from transfer.cli import ArgumentParser, run
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
@@ -67,6 +68,7 @@ def main(args) -> int:
     pipeline.say(
         f"reward transfer {config.src} -> {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
     )
+    source = None
     if config.reward:
         refs = config.reward if isinstance(config.reward, list) else [config.reward]
         refs = refs * len(config.seeds) if len(refs) == 1 else refs
@@ -75,14 +77,17 @@ def main(args) -> int:
     else:
         if config.learner.reward_inputs != "state":
             pipeline.say("note: a state-action reward is being transferred")
+        demos = load_demos(config.demos, config.demo_episodes)
         learned = learner_stage(
-            pipeline,
-            f"1_{config.method}_source",
-            config.src,
-            load_demos(config.demos, config.demo_episodes),
-            evaluate_env=None,
+            pipeline, f"1_{config.method}_source", config.src, demos, evaluate_env=config.src
         )
         refs = learned["rewards"]
+        if learned["final"] is not None:  # Table 1's measure: the method in its own environment
+            source = {
+                "env": envs.resolve_env_id(config.src),
+                "final": learned["final"],
+                "expert_return": float(demos.returns.mean()),
+            }
         method = f"{METHOD_LABELS[config.method]} in {config.src}, rewards {', '.join(refs)}"
     labels = readouts("reward_transfer", config.method, config.readouts)
     stages = list(labels)
@@ -98,7 +103,8 @@ def main(args) -> int:
         outcomes[labels[stage]] = train_and_evaluate(
             pipeline, f"{number}_{stage}", config.dst, rewards
         )
-    results = write_report(pipeline, method, outcomes, baseline, {"rewards": refs})
+    extra = {"rewards": refs} | ({"source_agent": source} if source else {})
+    results = write_report(pipeline, method, outcomes, baseline, extra)
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
     return 0 if results else 1

@@ -145,6 +145,8 @@ def write_report(
         f"Machine: {results['machine']}; wall time "
         f"{results['wall_time_s'] / 60:.1f} min; {results['date']}.",
     ]
+    if source := extra.get("source_agent"):
+        lines += ["", source_note(source, method_label, cfg.seeds)]
     if cfg.budget != "paper":
         lines += ["", paper_budget_note(cfg)]
     if extra.get("rewards"):  # a policy-only method (BC) has no reward to compare with the true one
@@ -170,6 +172,19 @@ def write_report(
             {f"{cfg.method}, {stage}": list(cfg.seeds) for stage in stages},
         )
     return results
+
+
+def source_note(source: dict[str, Any], method_label: str, seeds: list[int]) -> str:
+    """Table 1's measure: the method's own agent in the source environment, as a fraction of
+    the expert's return there (the mean return of the demonstrations it learned from)."""
+    returns = np.asarray(source["final"]["deterministic"], dtype=float)
+    fractions = returns / source["expert_return"]
+    per_seed = ", ".join(f"{s} {f:.2f}" for s, f in zip(seeds, fractions, strict=True))
+    return (
+        f"In {source['env']} itself, {method_label}'s agent ended at {returns.mean():.1f} +- "
+        f"{returns.std():.1f} (deterministic policy): **{fractions.mean():.2f} of the expert's "
+        f"return** ({source['expert_return']:.1f}, the demonstrations'); per seed {per_seed}."
+    )
 
 
 #: The committed Table 2 rows (``python -m transfer.table ... --json``), in a source checkout.
