@@ -172,6 +172,18 @@ def test_logged_clamp_shares_follow_the_clamp(demos) -> None:
     assert shares(None) == ([0.0, 0.0], [0.0, 0.0])
 
 
+def test_logged_expert_log_likelihood_is_that_of_the_agent_sac_just_trained(demos) -> None:
+    one = demos.first(1)  # every draw of expert trajectories is this episode
+    learner = MLIRL("Pendulum-v1", one, [0, 1], config())
+    history = []
+    learner.learn(2, log=history.append)
+    obs = torch.from_numpy(one.observations[0]).expand(2, -1, -1)
+    actions = torch.from_numpy(learner.agent.unit_actions(one.actions[0])).expand(2, -1, -1)
+    expected = learner.agent.log_prob(obs, actions).mean(1)  # the reward step leaves pi alone
+    np.testing.assert_allclose(history[-1]["expert_log_likelihood"], expected.numpy(), rtol=1e-6)
+    assert history[0]["expert_log_likelihood"] != history[1]["expert_log_likelihood"]
+
+
 def test_input_normalization_uses_the_expert_states(demos, tmp_path) -> None:
     learner = MLIRL("Pendulum-v1", demos, [0], config(reward_input_norm=True)).learn(1)
     states = demos.observations.reshape(-1, 3)

@@ -13,6 +13,10 @@ sharpened, and whether it is the reward or the agent that lags:
     reward_pull               how hard the gradient penalty and the weight decay pull the reward's
                               weights, relative to the loss (norms of their grad_theta): a
                               regularizer far below 1 there does not act, whatever its setting;
+    expert_log_likelihood     mean_t log pi_k(a_t | s_t) over the expert's steps, pi_k the agent
+                              SAC just trained: the term of ML-IRL's objective that depends on
+                              the reward, so a measure of an iteration that does not look at the
+                              true reward;
     expert_on_clamp           the share of the expert's states at which the reward sits on its
                               output clamp, where its gradient is zero: the loss then can only
                               push the agent's states down.
@@ -48,6 +52,7 @@ PANELS = (
     ),
     ("exported reward's spread", lambda r: r["exported_reward_std"], "linear"),
     ("regularizers' pull / loss's", _regularizers_pull, "log"),
+    ("expert's log-likelihood per step", lambda r: r["expert_log_likelihood"], "linear"),
     ("expert states on the reward's clamp", lambda r: r["expert_on_clamp"], "linear"),
 )
 
@@ -135,6 +140,7 @@ def markdown(stages: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
                 "reward gap: expert - agent states",
                 "expert states on the reward's clamp",
                 "regularizers' pull / loss's",
+                "expert's log-likelihood per step",
             )
             if title in panels
         ]

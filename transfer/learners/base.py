@@ -482,6 +482,9 @@ class RewardLearner:
         )
         agent_obs, agent_act, agent_true = (torch.from_numpy(a) for a in trajectories)
         expert_obs, expert_act = (torch.from_numpy(a) for a in self._expert_trajectories())
+        # the likelihood term of ML-IRL's objective, under the agent SAC just trained: a measure
+        # of the iteration that does not look at the true reward
+        log_likelihood = self.agent.log_prob(expert_obs.flatten(1, 2), expert_act.flatten(1, 2))
         r_agent = self.reward(agent_obs, self._actions(agent_act))  # (N, E_a, T)
         r_expert = self.reward(expert_obs, self._actions(expert_act))  # (N, E_e, T)
         samples = Samples(
@@ -532,6 +535,7 @@ class RewardLearner:
             "reward_loss": loss.detach().tolist(),
             "reward_grad_penalty": penalty.detach().tolist(),
             "reward_pull": pull,
+            "expert_log_likelihood": log_likelihood.mean(1).tolist(),
             # where the reward's gradient is zero: its outputs on the clamp (0 without one)
             "expert_on_clamp": on_clamp(r_expert, self.spec.clamp),
             "agent_on_clamp": on_clamp(r_agent, self.spec.clamp),
