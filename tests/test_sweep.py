@@ -318,6 +318,21 @@ def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_retu
     assert last_return(cell) == "ml_irl iteration 2/500: agent 4.0"
 
 
+def test_status_shows_a_destination_sacs_step_of_its_total(tmp_path) -> None:
+    from transfer.experiments.sweeps import last_return
+
+    cell = tmp_path / "cell"
+    cell.mkdir()
+    schedule = {"irl_iterations": 100, "transfer_steps": 150_000}
+    (cell / "config.json").write_text(json.dumps({"schedule": schedule}))
+    learner = {"event": "learner", "method": "ml_irl", "iteration": 100, "agent_true_return": [1.0]}
+    evaluation = {"event": "evaluation", "stage": "2_sac_learned_reward", "step": 30_000}
+    (cell / "metrics.jsonl").write_text(
+        json.dumps(learner) + "\n" + json.dumps({**evaluation, "deterministic": [170.0, 190.0]})
+    )
+    assert last_return(cell) == "2_sac_learned_reward step 30000/150000: 180.0"
+
+
 def test_status_bounds_the_time_the_learner_stage_has_left_by_its_logged_sac_rate(tmp_path) -> None:
     from transfer.experiments.sweeps import last_return
 

@@ -381,7 +381,14 @@ def last_return(folder: Path) -> str:
     last = ""
     for record in read_jsonl(metrics):
         if record.get("event") == "evaluation":
-            last = f"{record.get('stage', '')} step {record['step']}: {sum(record['deterministic']) / len(record['deterministic']):.1f}"
+            mean = sum(record["deterministic"]) / len(record["deterministic"])
+            if "iteration" in record:  # the learner's agent, evaluated in the learner's env
+                last = (
+                    f"{record.get('stage', '')} iteration {record['iteration']}/{total}: {mean:.1f}"
+                )
+            else:  # a destination SAC
+                steps = schedule.get("transfer_steps", "?")
+                last = f"{record.get('stage', '')} step {record['step']}/{steps}: {mean:.1f}"
         elif (
             record.get("event") == "learner"
             and "agent_true_return" in record
