@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from transfer.experiments.sweeps import SweepError, parse_spec
+from transfer.experiments.sweeps import status as sweep_status
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -255,10 +256,7 @@ def test_killed_sweep_resumes_its_runs_without_redoing_finished_stages(
     os.kill(driver.pid, signal.SIGKILL)
     driver.wait()
     deadline = time.time() + 60  # the run dies with its Ray worker
-    while (
-        time.time() < deadline
-        and "running" in sweep("status", str(folder), env=registry_env).stdout
-    ):
+    while time.time() < deadline and "running" in sweep_status(folder):
         time.sleep(0.5)
     assert not (cell / "results.json").exists()
     resumed = subprocess.run(
