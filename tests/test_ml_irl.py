@@ -179,8 +179,10 @@ def test_logged_expert_log_likelihood_is_that_of_the_agent_sac_just_trained(demo
     learner.learn(2, log=history.append)
     obs = torch.from_numpy(one.observations[0]).expand(2, -1, -1)
     actions = torch.from_numpy(learner.agent.unit_actions(one.actions[0])).expand(2, -1, -1)
-    expected = learner.agent.log_prob(obs, actions).mean(1)  # the reward step leaves pi alone
-    np.testing.assert_allclose(history[-1]["expert_log_likelihood"], expected.numpy(), rtol=1e-6)
+    expected = learner.agent.log_prob(obs, actions)  # the reward step leaves pi alone
+    np.testing.assert_allclose(history[-1]["expert_log_likelihood"], expected.mean(1), rtol=1e-6)
+    median = history[-1]["expert_log_likelihood_median"]
+    np.testing.assert_allclose(median, expected.median(1).values, rtol=1e-6)
     assert history[0]["expert_log_likelihood"] != history[1]["expert_log_likelihood"]
 
 

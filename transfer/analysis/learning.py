@@ -16,7 +16,8 @@ sharpened, and whether it is the reward or the agent that lags:
     expert_log_likelihood     mean_t log pi_k(a_t | s_t) over the expert's steps, pi_k the agent
                               SAC just trained: the term of ML-IRL's objective that depends on
                               the reward, so a measure of an iteration that does not look at the
-                              true reward;
+                              true reward; plotted as its median over the steps, since a narrow
+                              policy makes the mean the few expert steps it finds very unlikely;
     expert_on_clamp           the share of the expert's states at which the reward sits on its
                               output clamp, where its gradient is zero: the loss then can only
                               push the agent's states down.
@@ -52,7 +53,11 @@ PANELS = (
     ),
     ("exported reward's spread", lambda r: r["exported_reward_std"], "linear"),
     ("regularizers' pull / loss's", _regularizers_pull, "log"),
-    ("expert's log-likelihood per step", lambda r: r["expert_log_likelihood"], "linear"),
+    (
+        "expert's log-likelihood, median step",
+        lambda r: r["expert_log_likelihood_median"],
+        "linear",
+    ),
     ("expert states on the reward's clamp", lambda r: r["expert_on_clamp"], "linear"),
 )
 
@@ -140,7 +145,7 @@ def markdown(stages: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
                 "reward gap: expert - agent states",
                 "expert states on the reward's clamp",
                 "regularizers' pull / loss's",
-                "expert's log-likelihood per step",
+                "expert's log-likelihood, median step",
             )
             if title in panels
         ]

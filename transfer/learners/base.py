@@ -536,6 +536,8 @@ class RewardLearner:
             "reward_grad_penalty": penalty.detach().tolist(),
             "reward_pull": pull,
             "expert_log_likelihood": log_likelihood.mean(1).tolist(),
+            # robust to the few expert steps a narrow policy finds very unlikely
+            "expert_log_likelihood_median": log_likelihood.median(1).values.tolist(),
             # where the reward's gradient is zero: its outputs on the clamp (0 without one)
             "expert_on_clamp": on_clamp(r_expert, self.spec.clamp),
             "agent_on_clamp": on_clamp(r_agent, self.spec.clamp),
