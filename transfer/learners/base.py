@@ -439,7 +439,7 @@ class RewardLearner:
         (grad,) = torch.autograd.grad(self.reward(obs, actions).sum(), obs, create_graph=True)
         return grad.pow(2).sum(-1).mean(-1)
 
-    def _pull(self, penalty: torch.Tensor) -> dict[str, list[float]]:
+    def _add_penalty_and_pull(self, penalty: torch.Tensor) -> dict[str, list[float]]:
         """Add lambda grad_theta penalty to the loss's gradients (already in ``.grad``) and return,
         per member, how hard each term pulls the reward's weights: the norms of grad_theta of the
         loss, of lambda * penalty and of Adam's L2 term wd * theta (coupled: it joins the gradient).
@@ -508,7 +508,7 @@ class RewardLearner:
         if self.extra_optimizer:
             self.extra_optimizer.zero_grad(set_to_none=True)
         loss.sum().backward()
-        pull = self._pull(penalty)
+        pull = self._add_penalty_and_pull(penalty)
         self.optimizer.step()
         if self.extra_optimizer:
             self.extra_optimizer.step()
