@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rerun as rr
 import torch
@@ -408,6 +409,45 @@ def test_each_readout_trains_its_own_destination_sac_on_that_readouts_rewards(
     assert Registry().load(exported["readouts"]["standardized"][0]).net.spec.out_scale != 1.0
 
 
+def test_restarts_train_several_sacs_per_reward_and_keep_the_one_it_scores_highest(
+    tmp_path, registry_env, monkeypatch, reward_learners
+) -> None:
+    from transfer import reward
+    from transfer.analysis.agreement import stage_policies
+    from transfer.experiments.stages import restart_seeds
+
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
+    argv = shlex.split("--budget smoke --seeds 0 1 --no-progress --set schedule.transfer_steps=600")
+    argv += ["--set", "restarts=3", "--out", str(tmp_path / "run")]
+    assert run(reward.main, reward.build_parser(), argv) == 0
+    results = check_run_folder(
+        tmp_path / "run", "reward_transfer", ["1_ml_irl_source", "2_sac_learned_reward"]
+    )
+    # six SACs, restart r of reward i is member 2 r + i, each trained on reward i, seeds distinct
+    destination = reward_learners[1]
+    refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
+    assert destination.n == 6 and destination.seeds == restart_seeds([0, 1], 3)
+    assert destination.seeds[:2] == [0, 1] and len(set(destination.seeds)) == 6
+    assert_trained_on(destination, refs * 3)
+    stage = tmp_path / "run" / "stages" / "2_sac_learned_reward"
+    done = json.loads((stage / "done.json").read_text())
+    picks, learned = done["restarts"]["picked"], np.array(done["restarts"]["learned_returns"])
+    assert learned.shape == (3, 2)  # restarts x rewards
+    assert picks == [int(np.argmax(learned[:, i])) * 2 + i for i in range(2)]
+    # the read-out is the picked members': their true returns and their saved policies
+    last = done["restarts"]["curve"][-1]
+    for mode in ("deterministic", "stochastic"):
+        assert done["final"][mode] == [last[mode][m] for m in picks]
+    assert results["results"]["SAC on the learned reward"]["deterministic"]["method"] == [
+        last["deterministic"][m] for m in picks
+    ]
+    saved = stage_policies(stage, [0, 1], tmp_path / "baselines")
+    obs = np.zeros(destination.obs_dim, dtype=np.float32)
+    for policy, m in zip(saved, picks, strict=True):
+        np.testing.assert_array_equal(policy(obs), destination.policy(m)(obs))
+    assert "restart picked per seed: 0 " in (tmp_path / "run" / "report.md").read_text()
+
+
 def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, registry_env) -> None:
     from transfer import data
     from transfer.cli import run
@@ -636,6 +676,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.reward", "--set", "dst=nosuch", *out), "--dst sets it"),
         (("transfer.reward", "--set", "seeds=[0,0]", *out), "--seeds sets it"),
         (("transfer.reward", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5: at least 1"),
+        (("transfer.reward", "--set", "restarts=0", *out), "restarts=0: at least 1"),
         (("transfer.reward", "--set", "learner.sac.gamma=2", *out), "learner.sac.gamma=2.0"),
         (("transfer.reward", "--set", "learner.obs_indices=[0,500]", *out), "obs_indices"),
         (

@@ -37,6 +37,8 @@ INSPECT_SEED = 4_000_000
 """``transfer.inspect``'s episodes"""
 HELD_OUT_SEED = 5_000_000
 """``transfer.irl``'s held-out agent episodes"""
+PICK_SEED = 6_000_000
+"""the episodes that score a learned reward's destination SAC restarts by that reward"""
 
 
 @dataclass(frozen=True)

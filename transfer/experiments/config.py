@@ -171,6 +171,10 @@ class PipelineConfig:
     retrain: bool = False
     """data transfer: also train a fresh SAC in the destination on the final learned rewards, a
     second read-out beside ML-IRL's own agent (the paper's number is the agent's)"""
+    restarts: int = 1
+    """SAC runs in the destination per learned reward, each from its own seed; the read-out is
+    the run whose deterministic policy that learned reward scores highest (``PICK_EPISODES``
+    episodes): a pick a user can make, since it looks at the learned reward, not the true one"""
 
 
 def apply_override(config: Any, dotted: str, value: str) -> None:
@@ -276,6 +280,8 @@ def check_config(config: PipelineConfig) -> None:
         raise ConfigError(f"demo_episodes={config.demo_episodes}: at least 1")
     if config.threads < 1:
         raise ConfigError(f"threads={config.threads}: at least 1")
+    if config.restarts < 1:
+        raise ConfigError(f"restarts={config.restarts}: at least 1")
     if config.method not in METHODS:
         raise ConfigError(f"method {config.method!r}: one of {', '.join(METHODS)}")
     if not config.reward:

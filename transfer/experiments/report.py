@@ -133,6 +133,19 @@ def write_report(
             for by_mode in summaries.values()
         ]
         lines.append(f"| {seed} | {best.ground_truth[i]:.1f} | " + " | ".join(cells) + " |")
+    for label, result in readouts.items():
+        if picks := result.get("restarts"):
+            restarts = len(picks["learned_returns"])
+            chosen = ", ".join(
+                f"{seed} {m // len(cfg.seeds)}"
+                for seed, m in zip(cfg.seeds, picks["picked"], strict=True)
+            )
+            lines += [
+                "",
+                f"{label}: each learned reward trained {restarts} SACs from their own seeds; the read-out is, "
+                f"per seed, the one whose policy that reward scores highest (never the true return); "
+                f"restart picked per seed: {chosen}.",
+            ]
     resumed = (
         f" (resumed {len(run.commands) - 1} time(s), last with `{run.commands[-1]}`)"
         if run.commands[1:]

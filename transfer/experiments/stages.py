@@ -27,10 +27,10 @@ from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer import __version__
-from transfer.analysis.agreement import REWARD_COPIES, save_policies
+from transfer.analysis.agreement import REWARD_COPIES, save_policies, score
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
-from transfer.common.rollouts import EVAL_SEED, RECORD_SEED, Demonstrations, evaluate
-from transfer.experiments.config import ExperimentError, PipelineConfig
+from transfer.common.rollouts import EVAL_SEED, PICK_SEED, RECORD_SEED, Demonstrations, evaluate
+from transfer.experiments.config import MODES, ExperimentError, PipelineConfig
 from transfer.experiments.folders import Run
 from transfer.learners import METHODS, Learner
 from transfer.recording.heatmaps import (
@@ -103,23 +103,64 @@ def recorded_reward(net: nets.RewardNet) -> Callable[[np.ndarray, np.ndarray], f
     return reward
 
 
+#: Second word of the ``np.random.SeedSequence([seed, RESTART_STREAM, r])`` that seeds restart r.
+RESTART_STREAM = 3
+#: Episodes on which each restart's deterministic policy is scored by its learned reward.
+PICK_EPISODES = 5
+
+
+def restart_seeds(seeds: list[int], restarts: int) -> list[int]:
+    """The destination SAC's population when each learned reward trains ``restarts`` SACs:
+    restart 0 is the seeds themselves, restart r of seed s is seeded from (s, RESTART_STREAM, r);
+    member r * len(seeds) + i is restart r on reward i."""
+    derived = [
+        int(np.random.SeedSequence([s, RESTART_STREAM, r]).generate_state(1)[0])
+        for r in range(1, restarts)
+        for s in seeds
+    ]
+    return list(seeds) + derived
+
+
+def pick_restarts(
+    agent: SAC, rewards: list[nets.RewardNet], env: str
+) -> tuple[list[int], list[list[float]]]:
+    """Per learned reward, the member (restart) whose deterministic policy scores highest under
+    that reward over ``PICK_EPISODES`` episodes; and every restart's learned return (restarts x
+    rewards). Only the learned reward is looked at, never the true one."""
+    n = len(rewards)
+    learned = [
+        [
+            score(
+                agent.policy(r * n + i), [rewards[i]], env, PICK_EPISODES, PICK_SEED
+            ).learned_returns[0]
+            for i in range(n)
+        ]
+        for r in range(agent.n // n)
+    ]
+    picked = [int(np.argmax([row[i] for row in learned])) * n + i for i in range(n)]
+    return picked, learned
+
+
 def train_and_evaluate(
     run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
 ) -> dict[str, Any]:
     """SAC from scratch in ``env`` on learned rewards (member i on ``rewards[i]``) or, when None,
     on the true reward; evaluated on the true reward every ``eval_every`` steps, resumable at each
-    evaluation point; member 0's last deterministic episode is recorded to ``final-episode.mcap``."""
-    reward_fn = batched_reward_fn(rewards) if rewards else None
+    evaluation point; member 0's last deterministic episode is recorded to ``final-episode.mcap``.
+    With ``restarts`` > 1 each learned reward trains that many SACs and the result is, per
+    reward, the one it scores highest (``pick_restarts``)."""
     if (result := run.done(stage)) is not None:
         run.say(f"{stage}: already done")
         return result
     cfg, schedule = run.config, run.config.schedule
+    restarts = cfg.restarts if rewards else 1
+    reward_fn = batched_reward_fn(rewards * restarts) if rewards else None
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
         run.say(f"{stage}: resuming at step {agent.steps}")
     else:
-        agent, curve = SAC(env, cfg.seeds, cfg.sac), []
+        agent, curve = SAC(env, restart_seeds(cfg.seeds, restarts), cfg.sac), []
     while agent.steps < schedule.transfer_steps:
         agent.learn(
             min(schedule.eval_every, schedule.transfer_steps - agent.steps),
@@ -143,6 +184,20 @@ def train_and_evaluate(
             f"{stage}: step {agent.steps}, true return det {np.mean(point['deterministic']):.1f} "
             f"sto {np.mean(point['stochastic']):.1f}"
         )
+    members, extra = list(range(len(cfg.seeds))), {}
+    if restarts > 1:
+        members, learned = pick_restarts(agent, rewards, env)
+        extra = {"restarts": {"picked": members, "learned_returns": learned, "curve": curve}}
+        run.say(
+            f"{stage}: picked restarts {[m // len(cfg.seeds) for m in members]} by learned return"
+        )
+        curve = [
+            {
+                "step": point["step"],
+                **{mode: [point[mode][m] for m in members] for mode in MODES},
+            }
+            for point in curve
+        ]
     net = rewards[0] if rewards else None
     with TrajectoryWriter(
         folder / "final-episode.mcap",
@@ -152,7 +207,7 @@ def train_and_evaluate(
         steps=agent.steps,
     ) as recorder:
         evaluate(
-            agent.policy(0),
+            agent.policy(members[0]),
             env,
             1,
             seed=EVAL_SEED,
@@ -161,13 +216,13 @@ def train_and_evaluate(
         )
     save_policies(
         folder / "policies",
-        [agent.policy(m) for m in range(agent.n)],
+        [agent.policy(m) for m in members],
         cfg.seeds,
         env_id=agent.env_id,
         steps=agent.steps,
         stage=stage,
     )
-    result = run.finish(stage, {"curve": curve, "final": curve[-1]})
+    result = run.finish(stage, {"curve": curve, "final": curve[-1], **extra})
     (latest_checkpoint(folder / "checkpoints") / "sac" / "replay_buffer.safetensors").unlink(
         missing_ok=True
     )  # large; no longer needed
