@@ -108,7 +108,8 @@ def test_a_spec_expands_to_one_run_per_experiment_setting_and_seed() -> None:
     )
     for bad, message in (
         ({"grid": {"learner.nope": [1]}}, "no setting 'nope'"),
-        ({"population": "yes"}, "population is true or false"),
+        ({"population": "yes"}, "population is true, false or a number"),
+        ({"population": 0}, "population is true, false or a number"),
         (
             {
                 "experiments": ["data"],
@@ -151,6 +152,28 @@ def test_a_population_spec_runs_all_seeds_of_a_setting_in_one_run_and_variants_i
     assert command[command.index("--seeds") + 1 : command.index("--budget")] == ["0", "1", "5"]
     gp = next(c for c in cells if c.variant.startswith("gp_")).command(Path("/tmp/x"), "smoke")
     assert "learner.reward_grad_penalty=1" in gp and gp[2] == "transfer.data"
+
+
+def test_a_population_of_n_runs_each_setting_n_seeds_at_a_time_the_first_seeds_of_all_settings_first() -> (
+    None
+):
+    spec = parse_spec(
+        {
+            "experiments": ["data"],
+            "budget": "smoke",
+            "seeds": [0, 1, 2, 3, 4],
+            "population": 2,
+            "variants": [{"name": "a", "set": {}}, {"name": "b", "set": {}}],
+        }
+    )
+    assert [c.name for c in spec.cells()] == [
+        "data-a-seeds0+1",
+        "data-b-seeds0+1",
+        "data-a-seeds2+3",
+        "data-b-seeds2+3",
+        "data-a-seed4",
+        "data-b-seed4",
+    ]
 
 
 def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(

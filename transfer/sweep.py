@@ -28,7 +28,10 @@ applied to every cell (``set``), a ``grid`` whose every combination is a setting
 
 ``population = true`` runs all seeds of a setting in one process, as the pipelines' population
 (batched networks, one env per seed): on few cores that costs less per seed than a process per
-seed (``bench/pipeline.py``), on a cluster it spreads less.
+seed (``bench/pipeline.py``), on a cluster it spreads less. ``population = 3`` runs them three
+at a time (seeds 0-2 of every setting, then 3-5): processes short enough to finish in a session,
+whose seeds the report merges into one row per setting. A member of a population trains as that
+seed would alone, up to float rounding in the batched reward.
 
 Cells run as Ray tasks of one CPU each: on a local Ray instance by default (as many at once as
 the machine has cores, or ``--parallel``), or on a cluster with ``--address``. Running the same
@@ -71,7 +74,13 @@ def build_parser() -> ArgumentParser:
     start.add_argument("--budget", default=None, help="smoke, quick or paper (default: quick)")
     start.add_argument("--seeds", type=non_negative, nargs="+", default=None, help="default 0-5")
     start.add_argument(
-        "--population", action="store_true", default=None, help="all seeds of a setting in one run"
+        "--population",
+        nargs="?",
+        type=positive,
+        const=True,
+        default=None,
+        metavar="N",
+        help="all seeds of a setting in one run; with N, runs of N seeds each",
     )
     start.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="for every cell"

@@ -77,8 +77,10 @@ class Sweep:
     experiments: list[str]
     budget: str
     seeds: list[int]
-    population: bool = False
-    """all seeds of a setting in one run (one process) instead of a run per seed"""
+    population: bool | int = False
+    """all seeds of a setting in one run (one process) instead of a run per seed; a number:
+    runs of that many seeds each (in the order given), so that a setting's seeds fit in
+    processes that finish in the time one has, their rows merged in the report"""
     common: dict[str, Any] = field(default_factory=dict)
     grid: dict[str, list[Any]] = field(default_factory=dict)
     variants: list[dict[str, Any]] = field(default_factory=list)
@@ -104,13 +106,19 @@ class Sweep:
                 settings.append((name, {**self.common, **variant["set"], **point}, experiments))
         return settings
 
+    def seed_groups(self) -> list[tuple[int, ...]]:
+        """The seeds of each run of a setting."""
+        size = len(self.seeds) if self.population is True else int(self.population) or 1
+        return [tuple(self.seeds[i : i + size]) for i in range(0, len(self.seeds), size)]
+
     def cells(self) -> list[Cell]:
-        groups = [tuple(self.seeds)] if self.population else [(seed,) for seed in self.seeds]
+        """Every run, a group of seeds at a time: the first seeds of all settings run (and can
+        be compared) before the next ones start."""
         cells = [
             Cell(f"{experiment}-{name}-{seed_label(seeds)}", experiment, name, seeds, overrides)
+            for seeds in self.seed_groups()
             for name, overrides, experiments in self.settings()
             for experiment in experiments
-            for seeds in groups
         ]
         names = [c.name for c in cells]
         if len(set(names)) != len(names):
@@ -147,8 +155,10 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) for s in seeds):
         raise SweepError(f"seeds must be distinct integers, got {seeds}")
     population = document.get("population", False)
-    if not isinstance(population, bool):
-        raise SweepError(f"population is true or false, got {population!r}")
+    if not isinstance(population, bool) and not (isinstance(population, int) and population > 0):
+        raise SweepError(
+            f"population is true, false or a number of seeds per run, got {population!r}"
+        )
     grid = document.get("grid", {})
     if not all(isinstance(v, list) and v for v in grid.values()):
         raise SweepError("every grid entry is a non-empty list of values")
