@@ -546,6 +546,49 @@ def test_the_ground_truth_is_reused_only_for_the_same_destination_seeds_sac_and_
     assert baseline_key(base, "custom_ant") != key
 
 
+def test_a_baseline_for_more_seeds_serves_a_run_of_some_of_them_and_no_other_setting(
+    tmp_path,
+) -> None:
+    from transfer.experiments.config import default_config
+    from transfer.experiments.stages import baseline_from_superset, baseline_inputs, baseline_key
+
+    big = default_config("data_transfer", "smoke", seeds=[0, 1, 2])
+    cached = tmp_path / "baselines" / baseline_key(big, "disabled_ant")
+    (cached / "policies").mkdir(parents=True)
+    for seed in (0, 1, 2):
+        (cached / "policies" / f"seed-{seed}.json").write_text(json.dumps({"seed": seed}))
+    curve = [
+        {
+            "step": step,
+            "deterministic": [step + 0.0, step + 1.0, step + 2.0],
+            "stochastic": [7, 8, 9],
+        }
+        for step in (10, 20)
+    ]
+    (cached / "done.json").write_text(
+        json.dumps(
+            {"curve": curve, "final": curve[-1], "key": baseline_inputs(big, "disabled_ant")}
+        )
+    )
+    other = default_config("data_transfer", "smoke", seeds=[2, 0])
+    other.sac.batch_size = 128  # another setting: not served
+    folder = tmp_path / "baselines" / baseline_key(other, "disabled_ant")
+    assert not baseline_from_superset(folder, baseline_inputs(other, "disabled_ant"))
+    assert not folder.exists()
+    small = default_config("data_transfer", "smoke", seeds=[2, 0])
+    folder = tmp_path / "baselines" / baseline_key(small, "disabled_ant")
+    assert baseline_from_superset(folder, baseline_inputs(small, "disabled_ant"))
+    done = json.loads((folder / "done.json").read_text())
+    assert done["key"] == json.loads(json.dumps(baseline_inputs(small, "disabled_ant")))
+    assert [e["deterministic"] for e in done["curve"]] == [[12.0, 10.0], [22.0, 20.0]]
+    assert done["final"] == {"step": 20, "deterministic": [22.0, 20.0], "stochastic": [9, 7]}
+    assert sorted(p.name for p in (folder / "policies").iterdir()) == ["seed-0.json", "seed-2.json"]
+    assert json.loads((folder / "policies" / "seed-2.json").read_text()) == {"seed": 2}
+    wider = default_config("data_transfer", "smoke", seeds=[0, 3])  # seed 3 was never trained
+    folder = tmp_path / "baselines" / baseline_key(wider, "disabled_ant")
+    assert not baseline_from_superset(folder, baseline_inputs(wider, "disabled_ant"))
+
+
 def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve

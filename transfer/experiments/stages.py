@@ -253,12 +253,57 @@ def baseline_key(cfg: PipelineConfig, env: str) -> str:
     return hashlib.sha256(inputs.encode()).hexdigest()[:16]
 
 
+def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
+    """Make the baseline ``folder`` (for ``inputs``) from a cached one of the same settings for
+    more seeds, if one is there: its members' curves and policies, sliced. A population member
+    trains as it would beside any other seeds, bit for bit, and as it would alone up to float
+    rounding (the batched products' shapes), so a six-seed baseline serves a run of three of
+    its seeds, and the rows of both share one ground truth. Returns whether it made one."""
+    inputs = json.loads(json.dumps(inputs))  # as a cache stores them (lists, not tuples)
+    wanted = {key: value for key, value in inputs.items() if key != "seeds"}
+    for done in sorted(folder.parent.glob("*/done.json")):
+        cached = storage.read_json(done)
+        key, seeds = cached.get("key", {}), cached.get("key", {}).get("seeds", [])
+        if {k: v for k, v in key.items() if k != "seeds"} != wanted or not set(
+            inputs["seeds"]
+        ) <= set(seeds):
+            continue
+        rows = [seeds.index(seed) for seed in inputs["seeds"]]
+
+        def pick(entry: dict[str, Any], rows: list[int] = rows) -> dict[str, Any]:
+            return {k: [v[i] for i in rows] if isinstance(v, list) else v for k, v in entry.items()}
+
+        if (done.parent / "policies").is_dir():
+            staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".policies-"))
+            for seed in inputs["seeds"]:
+                for file in (done.parent / "policies").glob(f"seed-{seed}.*"):
+                    shutil.copy2(file, staging / file.name)
+            folder.mkdir(exist_ok=True)
+            try:
+                os.rename(staging, folder / "policies")
+            except OSError:  # another run made it first
+                shutil.rmtree(staging, ignore_errors=True)
+        storage.atomic_write_json(
+            folder / "done.json",
+            {
+                "curve": [pick(entry) for entry in cached["curve"]],
+                "final": pick(cached["final"]),
+                "key": inputs,
+                "sliced_from": done.parent.name,
+            },
+        )
+        return True
+    return False
+
+
 def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
     SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
-    same parent folder (``baselines/KEY/``: its curve and final policies) instead of computing it
-    again."""
+    same parent folder (``baselines/KEY/``: its curve and final policies), or the part of a
+    baseline for more seeds (``baseline_from_superset``), instead of computing it again."""
     cache = run.dir.parent / "baselines" / baseline_key(run.config, env) / "done.json"
+    if run.done(stage) is None and not cache.exists():
+        baseline_from_superset(cache.parent, baseline_inputs(run.config, env))
     if run.done(stage) is None and cache.exists():
         run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
         return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
