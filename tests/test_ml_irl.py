@@ -287,10 +287,48 @@ def test_oracle_pick_is_the_reward_of_the_iteration_with_the_best_true_return(
     learner.learn(4, on_iteration=record)
     for member in (0, 1):
         best = int(np.argmax([r[member] for r in returns]))
-        assert learner.oracle_iteration[member] == best
+        assert learner.oracle.iteration[member] == best
         torch.testing.assert_close(
             learner.exported_net(member, "oracle").weights[0].detach(),
             snapshots[best][0][member],
         )
     artifact = learner.export(Registry(tmp_path), "oracle", member=1, readout="oracle")
-    assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle_iteration[1]
+    assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle.iteration[1]
+
+
+def test_likelihood_pick_keeps_the_reward_and_agent_of_the_iteration_most_likely_to_act_as_the_expert(
+    demos, tmp_path
+) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
+    likelihoods, rewards, actors = [], [[w.detach().clone() for w in learner.weights]], []
+
+    def record(lr: MLIRL, metrics) -> None:
+        likelihoods.append(
+            metrics["expert_log_likelihood_median"]
+        )  # under pi_k, trained on theta_(k-1)
+        rewards.append([w.detach().clone() for w in lr.weights])
+        actors.append(lr.agent.actor.flat.detach().clone())
+
+    learner.learn(5, on_iteration=record)
+    obs = np.linspace(-1, 1, 3, dtype=np.float32)
+    picked = []
+    for member in (0, 1):
+        best = int(np.argmax([v[member] for v in likelihoods]))
+        picked.append(best)
+        assert learner.likely.iteration[member] == best
+        assert learner.likely.score[member] == pytest.approx(likelihoods[best][member])
+        torch.testing.assert_close(
+            learner.exported_net(member, "likelihood").weights[0].detach(),
+            rewards[best][0][member],
+        )
+        np.testing.assert_array_equal(
+            learner.likely_policy(member)(obs), learner.agent.policy(member, actors[best])(obs)
+        )
+    assert picked != [4, 4], "the last iteration is never less likely here: a pick shows nothing"
+    artifact = learner.export(Registry(tmp_path), "likely", member=1, readout="likelihood")
+    assert artifact.metadata["metrics"]["likelihood_iteration"] == learner.likely.iteration[1]
+    learner.save(tmp_path / "ckpt")
+    again = MLIRL.load(tmp_path / "ckpt", demos)
+    assert again.likely.iteration == learner.likely.iteration
+    for a, b in zip(again.likely.tensors, learner.likely.tensors, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)

@@ -22,6 +22,10 @@ REWARD_READOUTS = {
         "SAC on the learned reward averaged over its last iterations",
     ),
     "standardized": ("sac_standardized_reward", "SAC on the standardized learned reward"),
+    "likelihood": (
+        "sac_likelihood_reward",
+        "SAC on the reward picked by the expert's likelihood",
+    ),
     "oracle": ("sac_oracle_reward", "SAC on the oracle-selected reward (picked by true return)"),
 }
 
@@ -46,5 +50,6 @@ def readouts(kind: str, method: str, rewards: list[str] = ("last",)) -> dict[str
         return dict(REWARD_READOUTS[r] for r in rewards)
     return {
         f"{method}_destination": f"{METHOD_LABELS[method]} agent",
+        "likelihood": f"{METHOD_LABELS[method]} agent picked by the expert's likelihood",
         "sac_learned_reward": "SAC retrained on the learned reward",
     }

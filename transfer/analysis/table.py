@@ -121,13 +121,26 @@ def run_rows(run_dir: Path) -> list[Row]:
     commit = storage.read_json(results).get("project_commit") if results.is_file() else None
     rows = []
     labels = readouts(config["kind"], config["method"], config["readouts"])
+    learner = stages.get(f"{config['method']}_destination")
     for number, (stage, label) in enumerate(labels.items()):
-        if stage not in stages or not (stages[stage] / "done.json").is_file():
+        if stage == "likelihood":  # the learner stage's agents of best expert likelihood
+            picked = (
+                storage.read_json(learner / "done.json").get("likelihood")
+                if learner is not None and (learner / "done.json").is_file()
+                else None
+            )
+            if not picked:
+                continue
+            final = picked["final"]["deterministic"]
+        elif stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
+        else:
+            final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
         # transfer.agreement scores the headline's rewards: every data-transfer read-out's,
         # only the first read-out's of a reward transfer
-        scored = taus and (config["kind"] == "data_transfer" or number == 0)
-        final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
+        scored = (
+            taus and stage != "likelihood" and (config["kind"] == "data_transfer" or number == 0)
+        )
         rows.append(
             Row(
                 run=run_dir.name,

@@ -33,6 +33,7 @@ from transfer.common.rollouts import EVAL_SEED, PICK_SEED, RECORD_SEED, Demonstr
 from transfer.experiments.config import MODES, ExperimentError, PipelineConfig
 from transfer.experiments.folders import Run
 from transfer.learners import METHODS, Learner
+from transfer.learners.base import RewardLearner
 from transfer.recording.heatmaps import (
     APP_ID,
     DEFAULT_PAIRS,
@@ -44,14 +45,22 @@ from transfer.recording.heatmaps import (
     save_png,
 )
 from transfer.recording.mcap_files import TrajectoryWriter
+from transfer.rl.policy import Policy
 from transfer.rl.sac import SAC
 
 
 def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
     """Deterministic and stochastic true returns of every member (mean over ``episodes``)."""
+    return evaluate_policies([agent.policy(m) for m in range(agent.n)], env, episodes, seed)
+
+
+def evaluate_policies(
+    policies: list[Policy], env: str, episodes: int, seed: int
+) -> dict[str, list[float]]:
+    """Deterministic and stochastic true returns of each policy (mean over ``episodes``), the
+    stochastic ones on member i's own stream."""
     det, sto = [], []
-    for member in range(agent.n):
-        policy = agent.policy(member)
+    for member, policy in enumerate(policies):
         rng = np.random.default_rng([seed, member])
         det.append(float(evaluate(policy, env, episodes, seed=seed).mean()))
         sto.append(
@@ -417,6 +426,7 @@ def learner_stage(
         iteration=learner.iteration,
         stage=stage,
     )
+    picked = likely_agents(run, stage, learner, evaluate_env)
     if not method.learns_reward:
         return run.finish(
             stage,
@@ -451,8 +461,36 @@ def learner_stage(
             "readouts": document["readouts"],
             "curve": curve,
             "final": curve[-1] if curve else None,
+            "likelihood": picked,
         },
     )
+
+
+def likely_agents(
+    run: Run, stage: str, learner: Learner, evaluate_env: str | None
+) -> dict[str, Any] | None:
+    """The agents of the iterations of best expert likelihood (a learner with a reward
+    around SAC: ``READOUTS``): saved beside the final ones (``policies-likelihood``) and
+    evaluated as the final ones are, with the iteration and likelihood that picked each."""
+    if not isinstance(learner, RewardLearner) or evaluate_env is None:
+        return None
+    cfg = run.config
+    policies = [learner.likely_policy(m) for m in range(learner.agent.n)]
+    save_policies(
+        run.stage_dir(stage) / "policies-likelihood",
+        policies,
+        cfg.seeds,
+        env_id=learner.agent.env_id,
+        iteration=learner.iteration,
+        stage=stage,
+    )
+    final = {"step": learner.agent.steps}
+    final |= evaluate_policies(policies, evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED)
+    return {
+        "final": final,
+        "iteration": list(learner.likely.iteration),
+        "expert_log_likelihood_median": learner.likely.score.tolist(),
+    }
 
 
 def ant_heatmaps(run: Run, stage: str, demos: Demonstrations) -> Callable[[Learner], None]:

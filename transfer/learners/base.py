@@ -25,6 +25,11 @@ that they are compared on the very same run (a paired comparison, at the cost of
     standardized  theta_K's r' = (r - m) / s, m and s over the last gradient's expert and agent
                   states: a learned reward has no scale of its own, and the learner that reuses
                   it is not scale-invariant;
+    likelihood    theta_k of the iteration whose SAC phase made the expert's actions most
+                  likely: the median over the expert's steps of log pi_{k+1}(a_E | s_E), the
+                  term of ML-IRL's objective that depends on the reward, measured without the
+                  true reward. The agent pi_{k+1} of that iteration is kept too (a data
+                  transfer's second agent read-out);
     oracle        theta_k of the iteration whose SAC phase reached the best true return (the
                   reference code's pick). Selecting by the true return is what a user without
                   the true reward cannot do: a labelled comparison, never a headline.
@@ -56,7 +61,7 @@ from transfer.rl.sac import SAC, SACConfig
 #: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
 EXPERT_STREAM, FRESH_STREAM = 1, 2
 #: What a learner can export (see the module docstring); ``last`` is the default.
-READOUTS = ("last", "average", "standardized", "oracle")
+READOUTS = ("last", "average", "standardized", "likelihood", "oracle")
 #: Where a reward gradient's agent samples come from (``LearnerConfig.agent_samples``).
 AGENT_SAMPLES = ("replay", "fresh")
 #: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
@@ -235,6 +240,35 @@ class PopulationNet:
                 p.copy_(tensors[f"{prefix}{i}"])
 
 
+class BestSnapshot:
+    """Per member, a copy of some parameter tensors (each (N, ...)) as they were at the
+    iteration that scored highest so far by one measure (the true return, the expert's
+    likelihood), with that score and iteration."""
+
+    def __init__(self, tensors: list[torch.Tensor]) -> None:
+        self.tensors = [t.detach().clone() for t in tensors]
+        self.score = torch.full((len(tensors[0]),), -math.inf)
+        self.iteration = [0] * len(tensors[0])
+
+    @torch.no_grad()
+    def offer(self, scores: torch.Tensor, tensors: list[torch.Tensor], iteration: int) -> None:
+        """Keep member i's ``tensors`` if ``scores[i]`` (N,) beats its best so far."""
+        for i in np.flatnonzero((scores > self.score).numpy()):
+            for snapshot, t in zip(self.tensors, tensors, strict=True):
+                snapshot[i] = t[i]
+            self.score[i], self.iteration[i] = scores[i], iteration
+
+    def state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        tensors = {f"{prefix}_{i}": t for i, t in enumerate(self.tensors)}
+        return tensors | {f"{prefix}_score": self.score}, {f"{prefix}_iteration": self.iteration}
+
+    def load_state(self, prefix: str, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+        for i, snapshot in enumerate(self.tensors):
+            snapshot.copy_(tensors[f"{prefix}_{i}"])
+        self.score = tensors[f"{prefix}_score"].clone()
+        self.iteration = list(meta[f"{prefix}_iteration"])
+
+
 def on_clamp(rewards: torch.Tensor, clamp: float | None) -> list[float]:
     """Per member, the share of (clamped) rewards (N, ...) that sit on either bound."""
     if clamp is None:
@@ -298,10 +332,10 @@ class RewardLearner:
         self.averaged = 0
         # Per member: mean and std of the last reward over the last gradient's states.
         self.last_stats = [(0.0, 1.0)] * self.n
-        # The oracle pick: parameters, true return and iteration of each member.
-        self.oracle_parameters = [p.detach().clone() for p in self.net.parameters]
-        self.oracle_return = torch.full((self.n,), -math.inf)
-        self.oracle_iteration = [0] * self.n
+        # The picks: theta_k of the best true return (the oracle); theta_k and pi_{k+1} (the
+        # actor's last tensor) of the best expert likelihood.
+        self.oracle = BestSnapshot(self.net.parameters)
+        self.likely = BestSnapshot([*self.net.parameters, self.agent.actor.flat])
         self.iteration = 0
         self.env_steps_per_s = float("nan")
         # The code that trains the reward: the commit it started from, and any it was resumed on.
@@ -377,6 +411,10 @@ class RewardLearner:
     def policy(self, member: int = 0) -> Policy:
         return self.agent.policy(member)
 
+    def likely_policy(self, member: int = 0) -> Policy:
+        """The agent of the iteration of the best expert likelihood (``READOUTS``)."""
+        return self.agent.policy(member, self.likely.tensors[-1])
+
     def exported_net(self, member: int = 0, readout: str = "last") -> RewardNet:
         """Member's reward as read out by ``readout``, one of ``READOUTS`` (module docstring)."""
         if readout not in READOUTS:
@@ -385,7 +423,9 @@ class RewardLearner:
         if readout == "average" and self.averaged:
             params = [total / self.averaged for total in self.parameter_sums]
         elif readout == "oracle":
-            params = self.oracle_parameters
+            params = self.oracle.tensors
+        elif readout == "likelihood":
+            params = self.likely.tensors[:-1]
         weights, biases = params[: len(self.weights)], params[len(self.weights) :]
         spec = self.spec
         if readout == "standardized":
@@ -498,12 +538,10 @@ class RewardLearner:
             if cfg.reward_grad_penalty
             else torch.zeros(self.n)
         )
-        with torch.no_grad():  # the oracle pick: theta_k, under which SAC just reached this return
-            returns = agent_true.sum(-1).mean(-1)
-            for i in np.flatnonzero((returns > self.oracle_return).numpy()):
-                for snapshot, p in zip(self.oracle_parameters, self.net.parameters, strict=True):
-                    snapshot[i] = p[i]
-                self.oracle_return[i], self.oracle_iteration[i] = returns[i], self.iteration
+        # the picks: theta_k, under which SAC just reached this return / this likelihood
+        likelihood = log_likelihood.median(1).values  # (N,)
+        self.oracle.offer(agent_true.sum(-1).mean(-1), self.net.parameters, self.iteration)
+        self.likely.offer(likelihood, [*self.net.parameters, self.agent.actor.flat], self.iteration)
         self.optimizer.zero_grad(set_to_none=True)
         if self.extra_optimizer:
             self.extra_optimizer.zero_grad(set_to_none=True)
@@ -537,7 +575,7 @@ class RewardLearner:
             "reward_pull": pull,
             "expert_log_likelihood": log_likelihood.mean(1).tolist(),
             # robust to the few expert steps a narrow policy finds very unlikely
-            "expert_log_likelihood_median": log_likelihood.median(1).values.tolist(),
+            "expert_log_likelihood_median": likelihood.tolist(),
             # where the reward's gradient is zero: its outputs on the clamp (0 without one)
             "expert_on_clamp": on_clamp(r_expert, self.spec.clamp),
             "agent_on_clamp": on_clamp(r_agent, self.spec.clamp),
@@ -594,8 +632,14 @@ class RewardLearner:
         if readout == "oracle":
             metrics |= {
                 "oracle_selected_by": "best true return of the agent's episodes",
-                "oracle_iteration": self.oracle_iteration[member],
-                "oracle_true_return": float(self.oracle_return[member]),
+                "oracle_iteration": self.oracle.iteration[member],
+                "oracle_true_return": float(self.oracle.score[member]),
+            }
+        if readout == "likelihood":
+            metrics |= {
+                "likelihood_selected_by": "best median log-likelihood of the expert's actions",
+                "likelihood_iteration": self.likely.iteration[member],
+                "expert_log_likelihood_median": float(self.likely.score[member]),
             }
         return registry.save(
             name,
@@ -616,8 +660,9 @@ class RewardLearner:
             tensors |= net.tensors(f"{name}_")
         if self.averaged:
             tensors |= {f"sum_{i}": t for i, t in enumerate(self.parameter_sums)}
-        tensors |= {f"oracle_{i}": t for i, t in enumerate(self.oracle_parameters)}
-        tensors["oracle_return"] = self.oracle_return
+        oracle, oracle_meta = self.oracle.state("oracle")
+        likely, likely_meta = self.likely.state("likely")
+        tensors |= oracle | likely
         tensors |= optimizer_tensors("adam", self.optimizer)
         if self.extra_optimizer:
             tensors |= optimizer_tensors("extra_adam", self.extra_optimizer)
@@ -628,7 +673,8 @@ class RewardLearner:
             "sample_rngs": [r.bit_generator.state for r in self.sample_rngs],
             "averaged": self.averaged,
             "last_stats": self.last_stats,
-            "oracle_iteration": self.oracle_iteration,
+            **oracle_meta,
+            **likely_meta,
             "project_commits": self.project_commits,
         }
         save_learner(self, directory, tensors, meta, with_buffer)
@@ -655,10 +701,8 @@ class RewardLearner:
             for i, total in enumerate(learner.parameter_sums):
                 total.copy_(tensors[f"sum_{i}"])
         learner.last_stats = [tuple(s) for s in meta["last_stats"]]
-        for i, snapshot in enumerate(learner.oracle_parameters):
-            snapshot.copy_(tensors[f"oracle_{i}"])
-        learner.oracle_return = tensors["oracle_return"].clone()
-        learner.oracle_iteration = meta["oracle_iteration"]
+        learner.oracle.load_state("oracle", tensors, meta)
+        learner.likely.load_state("likely", tensors, meta)
         learner.iteration = meta["iteration"]
         learner.project_commits = meta["project_commits"]
         if (current := project_commit()) != learner.project_commits[-1]:

@@ -508,11 +508,11 @@ class SAC:
         return self
 
     # ----------------------------------------------------------------------------- export, save, load
-    def policy(self, member: int = 0) -> Policy:
-        """The actor of one learner as a stand-alone policy."""
-        weights = [
-            tensor[member].detach().cpu().clone() for layer in self.actor.views for tensor in layer
-        ]
+    def policy(self, member: int = 0, actor: torch.Tensor | None = None) -> Policy:
+        """The actor of one learner as a stand-alone policy; ``actor``: other (N, numel) actor
+        parameters of the same shape (a snapshot) instead of the current ones."""
+        views = self.actor.views if actor is None else self.actor.layers(actor)
+        weights = [tensor[member].detach().cpu().clone() for layer in views for tensor in layer]
         return Policy(weights, self.actor.spec.sizes, self.action_scale, self.action_bias)
 
     def state(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
