@@ -123,13 +123,13 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
     assert all(r.kendall_tau == pytest.approx(0.75) for r in rows)  # one reward, both read-outs
     text = markdown([row, *rows])
     assert text.count("\n") == 4 and "**0.65**" in text and "0.25 (seed 2)" in text
-    # the learner stage's agents of best expert likelihood: a row of their own, between them
+    # the learner stage's agents closest to the expert's states: a row of their own, between
     learner = data / "stages" / "1_ml_irl_destination" / "done.json"
     done = json.loads(learner.read_text())
-    done["likelihood"] = {"final": {"deterministic": [400, 350, 200]}, "iteration": [3, 1, 2]}
+    done["closest"] = {"final": {"deterministic": [400, 350, 200]}, "iteration": [3, 1, 2]}
     learner.write_text(json.dumps(done))
     rows = run_rows(data)
-    assert rows[1].readout == "ML-IRL agent picked by the expert's likelihood"
+    assert rows[1].readout == "ML-IRL agent closest to the expert's states"
     assert rows[1].summary.ratio == pytest.approx(950 / 1150) and rows[1].kendall_tau is None
     # Read-outs of one learning run: a row each, the same settings; the agreement scored the
     # headline's rewards only.

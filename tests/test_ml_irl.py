@@ -296,16 +296,29 @@ def test_oracle_pick_is_the_reward_of_the_iteration_with_the_best_true_return(
     assert artifact.metadata["metrics"]["oracle_iteration"] == learner.oracle.iteration[1]
 
 
-def test_likelihood_pick_keeps_the_reward_and_agent_of_the_iteration_most_likely_to_act_as_the_expert(
+def test_state_distance_is_zero_for_the_expert_grows_with_drift_and_ignores_units() -> None:
+    from transfer.learners.base import state_distance
+
+    expert = torch.randn(1, 400, 3, generator=torch.Generator().manual_seed(0))
+    assert state_distance(expert, expert).item() == pytest.approx(0.0, abs=1e-5)
+    drifts = [state_distance(expert + shift, expert).item() for shift in (0.1, 0.5, 2.0)]
+    assert drifts == sorted(drifts) and drifts[0] > 0
+    units = torch.tensor([1.0, 100.0, 0.01])  # entries in other units: the same distance
+    assert state_distance((expert + 0.5) * units, expert * units).item() == pytest.approx(
+        drifts[1], rel=1e-4
+    )
+    pair = state_distance(torch.cat([expert + 0.1, expert + 2.0]), torch.cat([expert, expert]))
+    torch.testing.assert_close(pair, torch.tensor([drifts[0], drifts[2]]), rtol=1e-4, atol=1e-5)
+
+
+def test_closest_pick_keeps_the_reward_and_agent_of_the_iteration_nearest_the_expert_states(
     demos, tmp_path
 ) -> None:
     learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
-    likelihoods, rewards, actors = [], [[w.detach().clone() for w in learner.weights]], []
+    distances, rewards, actors = [], [[w.detach().clone() for w in learner.weights]], []
 
     def record(lr: MLIRL, metrics) -> None:
-        likelihoods.append(
-            metrics["expert_log_likelihood_median"]
-        )  # under pi_k, trained on theta_(k-1)
+        distances.append(metrics["state_distance"])  # of pi_k's states, trained on theta_(k-1)
         rewards.append([w.detach().clone() for w in lr.weights])
         actors.append(lr.agent.actor.flat.detach().clone())
 
@@ -313,22 +326,22 @@ def test_likelihood_pick_keeps_the_reward_and_agent_of_the_iteration_most_likely
     obs = np.linspace(-1, 1, 3, dtype=np.float32)
     picked = []
     for member in (0, 1):
-        best = int(np.argmax([v[member] for v in likelihoods]))
+        best = int(np.argmin([d[member] for d in distances]))
         picked.append(best)
-        assert learner.likely.iteration[member] == best
-        assert learner.likely.score[member] == pytest.approx(likelihoods[best][member])
+        assert learner.closest.iteration[member] == best
+        assert -learner.closest.score[member] == pytest.approx(distances[best][member])
         torch.testing.assert_close(
-            learner.exported_net(member, "likelihood").weights[0].detach(),
+            learner.exported_net(member, "closest").weights[0].detach(),
             rewards[best][0][member],
         )
         np.testing.assert_array_equal(
-            learner.likely_policy(member)(obs), learner.agent.policy(member, actors[best])(obs)
+            learner.closest_policy(member)(obs), learner.agent.policy(member, actors[best])(obs)
         )
-    assert picked != [4, 4], "the last iteration is never less likely here: a pick shows nothing"
-    artifact = learner.export(Registry(tmp_path), "likely", member=1, readout="likelihood")
-    assert artifact.metadata["metrics"]["likelihood_iteration"] == learner.likely.iteration[1]
+    assert picked != [4, 4], "here the last iteration is not the closest: a pick shows nothing"
+    artifact = learner.export(Registry(tmp_path), "closest", member=1, readout="closest")
+    assert artifact.metadata["metrics"]["closest_iteration"] == learner.closest.iteration[1]
     learner.save(tmp_path / "ckpt")
     again = MLIRL.load(tmp_path / "ckpt", demos)
-    assert again.likely.iteration == learner.likely.iteration
-    for a, b in zip(again.likely.tensors, learner.likely.tensors, strict=True):
+    assert again.closest.iteration == learner.closest.iteration
+    for a, b in zip(again.closest.tensors, learner.closest.tensors, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)

@@ -270,17 +270,17 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
         tmp_path / "run", "data_transfer", ["1_ml_irl_destination", "2_sac_true_reward"]
     )
     assert results["curves"]["ML-IRL agent"], "the ML-IRL policy is evaluated in the destination"
-    # the second agent read-out: each seed's agent of the iteration of best expert likelihood,
-    # saved and evaluated as the final ones are
+    # the second agent read-out: each seed's agent of the iteration whose states came closest
+    # to the expert's, saved and evaluated as the final ones are
     from transfer.common.rollouts import EVAL_SEED, evaluate
     from transfer.rl.policy import Policy
 
     learner_done = json.loads(
         (tmp_path / "run" / "stages" / "1_ml_irl_destination" / "done.json").read_text()
     )
-    picked = learner_done["likelihood"]
+    picked = learner_done["closest"]
     assert all(0 <= k < 2 for k in picked["iteration"])  # 2 iterations at the smoke budget
-    label = "ML-IRL agent picked by the expert's likelihood"
+    label = "ML-IRL agent closest to the expert's states"
     assert results["results"][label]["deterministic"]["method"] == picked["final"]["deterministic"]
     for i, seed in enumerate((0, 1)):
         policy = Policy.load(
@@ -288,7 +288,7 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
             / "run"
             / "stages"
             / "1_ml_irl_destination"
-            / "policies-likelihood"
+            / "policies-closest"
             / f"seed-{seed}"
         )
         again = evaluate(policy, "disabled_ant", 2, seed=EVAL_SEED).mean()
@@ -405,18 +405,18 @@ def test_each_readout_trains_its_own_destination_sac_on_that_readouts_rewards(
     from transfer import reward
 
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
-    chosen = ["standardized", "average", "likelihood", "oracle"]
+    chosen = ["standardized", "average", "closest", "oracle"]
     argv = shlex.split("--budget smoke --seeds 0 1 --no-progress --set schedule.transfer_steps=600")
     argv += ["--set", f"readouts={json.dumps(chosen)}", "--out", str(tmp_path / "run")]
     assert run(reward.main, reward.build_parser(), argv) == 0
     stages = ["1_ml_irl_source", "2_sac_standardized_reward", "3_sac_true_reward"]
-    stages += ["4_sac_average_reward", "5_sac_likelihood_reward", "6_sac_oracle_reward"]
+    stages += ["4_sac_average_reward", "5_sac_closest_reward", "6_sac_oracle_reward"]
     results = check_run_folder(tmp_path / "run", "reward_transfer", stages)
     assert results["headline"] == "SAC on the standardized learned reward"
     assert set(results["results"]) == {
         "SAC on the standardized learned reward",
         "SAC on the learned reward averaged over its last iterations",
-        "SAC on the reward picked by the expert's likelihood",
+        "SAC on the reward whose agent came closest to the expert's states",
         "SAC on the oracle-selected reward (picked by true return)",
     }
     exported = json.loads((tmp_path / "run" / "rewards.json").read_text())

@@ -52,8 +52,8 @@ def main(args) -> int:
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
     labels = readouts("data_transfer", config.method)
     outcomes = {labels[f"{config.method}_destination"]: learned}
-    if learned.get("likelihood"):  # the agent of the best expert likelihood: a second read-out
-        outcomes[labels["likelihood"]] = {"curve": [], **learned["likelihood"]}
+    if learned.get("closest"):  # the agents closest to the expert's states: a second read-out
+        outcomes[labels["closest"]] = {"curve": [], **learned["closest"]}
     if config.retrain and learned["rewards"]:
         rewards = load_rewards(learned["rewards"], config.dst)
         outcomes[labels["sac_learned_reward"]] = train_and_evaluate(

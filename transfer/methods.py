@@ -22,9 +22,9 @@ REWARD_READOUTS = {
         "SAC on the learned reward averaged over its last iterations",
     ),
     "standardized": ("sac_standardized_reward", "SAC on the standardized learned reward"),
-    "likelihood": (
-        "sac_likelihood_reward",
-        "SAC on the reward picked by the expert's likelihood",
+    "closest": (
+        "sac_closest_reward",
+        "SAC on the reward whose agent came closest to the expert's states",
     ),
     "oracle": ("sac_oracle_reward", "SAC on the oracle-selected reward (picked by true return)"),
 }
@@ -50,6 +50,6 @@ def readouts(kind: str, method: str, rewards: list[str] = ("last",)) -> dict[str
         return dict(REWARD_READOUTS[r] for r in rewards)
     return {
         f"{method}_destination": f"{METHOD_LABELS[method]} agent",
-        "likelihood": f"{METHOD_LABELS[method]} agent picked by the expert's likelihood",
+        "closest": f"{METHOD_LABELS[method]} agent closest to the expert's states",
         "sac_learned_reward": "SAC retrained on the learned reward",
     }

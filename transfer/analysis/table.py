@@ -123,9 +123,9 @@ def run_rows(run_dir: Path) -> list[Row]:
     labels = readouts(config["kind"], config["method"], config["readouts"])
     learner = stages.get(f"{config['method']}_destination")
     for number, (stage, label) in enumerate(labels.items()):
-        if stage == "likelihood":  # the learner stage's agents of best expert likelihood
+        if stage == "closest":  # the learner stage's agents closest to the expert's states
             picked = (
-                storage.read_json(learner / "done.json").get("likelihood")
+                storage.read_json(learner / "done.json").get("closest")
                 if learner is not None and (learner / "done.json").is_file()
                 else None
             )
@@ -138,9 +138,7 @@ def run_rows(run_dir: Path) -> list[Row]:
             final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
         # transfer.agreement scores the headline's rewards: every data-transfer read-out's,
         # only the first read-out's of a reward transfer
-        scored = (
-            taus and stage != "likelihood" and (config["kind"] == "data_transfer" or number == 0)
-        )
+        scored = taus and stage != "closest" and (config["kind"] == "data_transfer" or number == 0)
         rows.append(
             Row(
                 run=run_dir.name,

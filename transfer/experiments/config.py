@@ -166,7 +166,7 @@ class PipelineConfig:
     readouts: list[str] = field(default_factory=lambda: ["last"])
     """reward transfer: the read-outs of each seed's learned reward that a SAC is trained on in
     the destination, each its own labelled row, the first the headline: ``last``, ``average``,
-    ``standardized``, ``likelihood`` or ``oracle`` (``transfer.learners.base``; the oracle is
+    ``standardized``, ``closest`` or ``oracle`` (``transfer.learners.base``; the oracle is
     picked by the true return, so never the headline)"""
     retrain: bool = False
     """data transfer: also train a fresh SAC in the destination on the final learned rewards, a

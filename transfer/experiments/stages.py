@@ -426,7 +426,7 @@ def learner_stage(
         iteration=learner.iteration,
         stage=stage,
     )
-    picked = likely_agents(run, stage, learner, evaluate_env)
+    picked = closest_agents(run, stage, learner, evaluate_env)
     if not method.learns_reward:
         return run.finish(
             stage,
@@ -461,23 +461,23 @@ def learner_stage(
             "readouts": document["readouts"],
             "curve": curve,
             "final": curve[-1] if curve else None,
-            "likelihood": picked,
+            "closest": picked,
         },
     )
 
 
-def likely_agents(
+def closest_agents(
     run: Run, stage: str, learner: Learner, evaluate_env: str | None
 ) -> dict[str, Any] | None:
-    """The agents of the iterations of best expert likelihood (a learner with a reward
-    around SAC: ``READOUTS``): saved beside the final ones (``policies-likelihood``) and
-    evaluated as the final ones are, with the iteration and likelihood that picked each."""
+    """The agents of the iterations whose states came closest to the expert's (a learner with
+    a reward around SAC: ``READOUTS``): saved beside the final ones (``policies-closest``) and
+    evaluated as the final ones are, with the iteration and distance that picked each."""
     if not isinstance(learner, RewardLearner) or evaluate_env is None:
         return None
     cfg = run.config
-    policies = [learner.likely_policy(m) for m in range(learner.agent.n)]
+    policies = [learner.closest_policy(m) for m in range(learner.agent.n)]
     save_policies(
-        run.stage_dir(stage) / "policies-likelihood",
+        run.stage_dir(stage) / "policies-closest",
         policies,
         cfg.seeds,
         env_id=learner.agent.env_id,
@@ -488,8 +488,8 @@ def likely_agents(
     final |= evaluate_policies(policies, evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED)
     return {
         "final": final,
-        "iteration": list(learner.likely.iteration),
-        "expert_log_likelihood_median": learner.likely.score.tolist(),
+        "iteration": list(learner.closest.iteration),
+        "state_distance": (-learner.closest.score).tolist(),
     }
 
 

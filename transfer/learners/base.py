@@ -25,11 +25,12 @@ that they are compared on the very same run (a paired comparison, at the cost of
     standardized  theta_K's r' = (r - m) / s, m and s over the last gradient's expert and agent
                   states: a learned reward has no scale of its own, and the learner that reuses
                   it is not scale-invariant;
-    likelihood    theta_k of the iteration whose SAC phase made the expert's actions most
-                  likely: the median over the expert's steps of log pi_{k+1}(a_E | s_E), the
-                  term of ML-IRL's objective that depends on the reward, measured without the
-                  true reward. The agent pi_{k+1} of that iteration is kept too (a data
-                  transfer's second agent read-out);
+    closest       theta_k of the iteration whose SAC phase brought the agent's states closest
+                  to the expert's: the energy distance between the two (``state_distance``) on
+                  the reward's inputs, each scaled by the expert's spread. It needs no true
+                  reward and no expert action (in data transfer the expert's actions are the
+                  other robot's). The agent pi_{k+1} of that iteration is kept too: a data
+                  transfer's second agent read-out;
     oracle        theta_k of the iteration whose SAC phase reached the best true return (the
                   reference code's pick). Selecting by the true return is what a user without
                   the true reward cannot do: a labelled comparison, never a headline.
@@ -61,7 +62,7 @@ from transfer.rl.sac import SAC, SACConfig
 #: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
 EXPERT_STREAM, FRESH_STREAM = 1, 2
 #: What a learner can export (see the module docstring); ``last`` is the default.
-READOUTS = ("last", "average", "standardized", "likelihood", "oracle")
+READOUTS = ("last", "average", "standardized", "closest", "oracle")
 #: Where a reward gradient's agent samples come from (``LearnerConfig.agent_samples``).
 AGENT_SAMPLES = ("replay", "fresh")
 #: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
@@ -242,8 +243,8 @@ class PopulationNet:
 
 class BestSnapshot:
     """Per member, a copy of some parameter tensors (each (N, ...)) as they were at the
-    iteration that scored highest so far by one measure (the true return, the expert's
-    likelihood), with that score and iteration."""
+    iteration that scored highest so far by one measure (the true return, closeness to the
+    expert's states), with that score and iteration."""
 
     def __init__(self, tensors: list[torch.Tensor]) -> None:
         self.tensors = [t.detach().clone() for t in tensors]
@@ -267,6 +268,20 @@ class BestSnapshot:
             snapshot.copy_(tensors[f"{prefix}_{i}"])
         self.score = tensors[f"{prefix}_score"].clone()
         self.iteration = list(meta[f"{prefix}_iteration"])
+
+
+def state_distance(agent: torch.Tensor, expert: torch.Tensor, most: int = 1000) -> torch.Tensor:
+    """Energy distance 2 E|X - Y| - E|X - X'| - E|Y - Y'| between each member's agent states X
+    (N, A, D) and expert states Y (N, E, D), every entry scaled by the expert's spread (its std,
+    at least 1e-3), on at most ``most`` evenly strided states of each: (N,). Zero when the
+    two samples are the same; it grows as the agent's states drift from the expert's."""
+    scale = expert.std(1, keepdim=True).clamp_min(1e-3)
+    x, y = (t[:, :: max(1, t.shape[1] // most)] / scale for t in (agent, expert))
+    return (
+        2 * torch.cdist(x, y).mean((1, 2))
+        - torch.cdist(x, x).mean((1, 2))
+        - torch.cdist(y, y).mean((1, 2))
+    )
 
 
 def on_clamp(rewards: torch.Tensor, clamp: float | None) -> list[float]:
@@ -333,9 +348,9 @@ class RewardLearner:
         # Per member: mean and std of the last reward over the last gradient's states.
         self.last_stats = [(0.0, 1.0)] * self.n
         # The picks: theta_k of the best true return (the oracle); theta_k and pi_{k+1} (the
-        # actor's last tensor) of the best expert likelihood.
+        # actor, the last tensor) of the agent's states closest to the expert's.
         self.oracle = BestSnapshot(self.net.parameters)
-        self.likely = BestSnapshot([*self.net.parameters, self.agent.actor.flat])
+        self.closest = BestSnapshot([*self.net.parameters, self.agent.actor.flat])
         self.iteration = 0
         self.env_steps_per_s = float("nan")
         # The code that trains the reward: the commit it started from, and any it was resumed on.
@@ -393,6 +408,11 @@ class RewardLearner:
         """Learned rewards of every member: obs (N, ..., obs_dim) -> (N, ...)."""
         return self.net(obs, actions)
 
+    def _inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """The entries of obs (N, E, T, obs_dim) that the reward reads, as (N, E * T, D)."""
+        indices = self.spec.obs_indices
+        return (obs if indices is None else obs[..., list(indices)]).flatten(1, 2)
+
     def sac_phase(self) -> None:
         """The policy update of one iteration: ``sac_steps`` SAC steps on ``sac_reward``."""
         self.agent.learn(self.config.sac_steps, reward_fn=self.relabel)
@@ -411,9 +431,9 @@ class RewardLearner:
     def policy(self, member: int = 0) -> Policy:
         return self.agent.policy(member)
 
-    def likely_policy(self, member: int = 0) -> Policy:
-        """The agent of the iteration of the best expert likelihood (``READOUTS``)."""
-        return self.agent.policy(member, self.likely.tensors[-1])
+    def closest_policy(self, member: int = 0) -> Policy:
+        """The agent of the iteration whose states came closest to the expert's (``READOUTS``)."""
+        return self.agent.policy(member, self.closest.tensors[-1])
 
     def exported_net(self, member: int = 0, readout: str = "last") -> RewardNet:
         """Member's reward as read out by ``readout``, one of ``READOUTS`` (module docstring)."""
@@ -424,8 +444,8 @@ class RewardLearner:
             params = [total / self.averaged for total in self.parameter_sums]
         elif readout == "oracle":
             params = self.oracle.tensors
-        elif readout == "likelihood":
-            params = self.likely.tensors[:-1]
+        elif readout == "closest":
+            params = self.closest.tensors[:-1]
         weights, biases = params[: len(self.weights)], params[len(self.weights) :]
         spec = self.spec
         if readout == "standardized":
@@ -538,10 +558,10 @@ class RewardLearner:
             if cfg.reward_grad_penalty
             else torch.zeros(self.n)
         )
-        # the picks: theta_k, under which SAC just reached this return / this likelihood
-        likelihood = log_likelihood.median(1).values  # (N,)
+        # the picks: theta_k, under which SAC just reached this return / came this close
+        distance = state_distance(self._inputs(agent_obs), self._inputs(expert_obs))  # (N,)
         self.oracle.offer(agent_true.sum(-1).mean(-1), self.net.parameters, self.iteration)
-        self.likely.offer(likelihood, [*self.net.parameters, self.agent.actor.flat], self.iteration)
+        self.closest.offer(-distance, [*self.net.parameters, self.agent.actor.flat], self.iteration)
         self.optimizer.zero_grad(set_to_none=True)
         if self.extra_optimizer:
             self.extra_optimizer.zero_grad(set_to_none=True)
@@ -575,7 +595,8 @@ class RewardLearner:
             "reward_pull": pull,
             "expert_log_likelihood": log_likelihood.mean(1).tolist(),
             # robust to the few expert steps a narrow policy finds very unlikely
-            "expert_log_likelihood_median": likelihood.tolist(),
+            "expert_log_likelihood_median": log_likelihood.median(1).values.tolist(),
+            "state_distance": distance.tolist(),
             # where the reward's gradient is zero: its outputs on the clamp (0 without one)
             "expert_on_clamp": on_clamp(r_expert, self.spec.clamp),
             "agent_on_clamp": on_clamp(r_agent, self.spec.clamp),
@@ -635,11 +656,11 @@ class RewardLearner:
                 "oracle_iteration": self.oracle.iteration[member],
                 "oracle_true_return": float(self.oracle.score[member]),
             }
-        if readout == "likelihood":
+        if readout == "closest":
             metrics |= {
-                "likelihood_selected_by": "best median log-likelihood of the expert's actions",
-                "likelihood_iteration": self.likely.iteration[member],
-                "expert_log_likelihood_median": float(self.likely.score[member]),
+                "closest_selected_by": "the agent's states closest to the expert's (energy distance)",
+                "closest_iteration": self.closest.iteration[member],
+                "state_distance": -float(self.closest.score[member]),
             }
         return registry.save(
             name,
@@ -661,8 +682,8 @@ class RewardLearner:
         if self.averaged:
             tensors |= {f"sum_{i}": t for i, t in enumerate(self.parameter_sums)}
         oracle, oracle_meta = self.oracle.state("oracle")
-        likely, likely_meta = self.likely.state("likely")
-        tensors |= oracle | likely
+        closest, closest_meta = self.closest.state("closest")
+        tensors |= oracle | closest
         tensors |= optimizer_tensors("adam", self.optimizer)
         if self.extra_optimizer:
             tensors |= optimizer_tensors("extra_adam", self.extra_optimizer)
@@ -674,7 +695,7 @@ class RewardLearner:
             "averaged": self.averaged,
             "last_stats": self.last_stats,
             **oracle_meta,
-            **likely_meta,
+            **closest_meta,
             "project_commits": self.project_commits,
         }
         save_learner(self, directory, tensors, meta, with_buffer)
@@ -702,7 +723,7 @@ class RewardLearner:
                 total.copy_(tensors[f"sum_{i}"])
         learner.last_stats = [tuple(s) for s in meta["last_stats"]]
         learner.oracle.load_state("oracle", tensors, meta)
-        learner.likely.load_state("likely", tensors, meta)
+        learner.closest.load_state("closest", tensors, meta)
         learner.iteration = meta["iteration"]
         learner.project_commits = meta["project_commits"]
         if (current := project_commit()) != learner.project_commits[-1]:
