@@ -205,12 +205,19 @@ def test_held_out_seeds_never_merge_with_the_tuning_seeds_of_the_same_setting(tm
             {"2_sac_learned_reward": [100.0, 200.0], "3_sac_true_reward": [400.0, 400.0]},
             seeds=seeds,
         )
-        for name, seeds in (("tuning", (0, 1)), ("held-out", (100, 101)), ("more", (2, 3)))
+        for name, seeds in (
+            ("tuning", (0, 1)),
+            ("held-out", (100, 101)),
+            ("fresh", (200, 201)),
+            ("more", (2, 3)),
+            ("fresh-more", (202, 203)),
+        )
     ]
     rows = group([r for folder in runs for r in run_rows(folder)])
     assert [(r.run, r.summary.seeds) for r in rows] == [
         ("tuning +1", [0, 1, 2, 3]),
         ("held-out", [100, 101]),
+        ("fresh +1", [200, 201, 202, 203]),
     ]
 
 

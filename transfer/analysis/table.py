@@ -157,10 +157,12 @@ def run_rows(run_dir: Path) -> list[Row]:
 
 
 def seed_pool(seeds: list[int]) -> str:
-    """'tuning', 'held-out' (the final table's seeds) or 'other': pools a table never merges."""
-    from transfer.experiments.config import HELD_OUT_SEEDS, TUNING_SEEDS
+    """'tuning', 'held-out' (the final table's seeds), 'fresh' (the second held-out pool) or
+    'other': pools a table never merges."""
+    from transfer.experiments.config import FRESH_SEEDS, HELD_OUT_SEEDS, TUNING_SEEDS
 
-    for name, pool in (("tuning", TUNING_SEEDS), ("held-out", HELD_OUT_SEEDS)):
+    pools = (("tuning", TUNING_SEEDS), ("held-out", HELD_OUT_SEEDS), ("fresh", FRESH_SEEDS))
+    for name, pool in pools:
         if set(seeds) <= set(pool):
             return name
     return "other"

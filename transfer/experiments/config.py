@@ -38,6 +38,9 @@ MODES = ("deterministic", "stochastic")
 TUNING_SEEDS = (0, 1, 2, 3, 4, 5)
 #: Seeds the final table runs on once, with the default configuration; never tuned on.
 HELD_OUT_SEEDS = (100, 101, 102, 103, 104, 105)
+#: A second held-out pool, untouched, for a default chosen after a run on the first was looked
+#: at (a diagnosis of a held-out run is a look at those seeds: they cannot judge what it chose).
+FRESH_SEEDS = (200, 201, 202, 203, 204, 205)
 
 #: The paper's Table 2 (one expert trajectory, Custom-Ant -> Disabled-Ant): each method's true
 #: return in Disabled-Ant per experiment; GAIL and BC have no row there.
