@@ -279,7 +279,12 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
         (tmp_path / "run" / "stages" / "1_ml_irl_destination" / "done.json").read_text()
     )
     picked = learner_done["closest"]
-    assert all(0 <= k < 2 for k in picked["iteration"])  # 2 iterations at the smoke budget
+    assert all(1 <= k <= 2 for k in picked["iteration"])  # 2 iterations at the smoke budget
+    logged = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    distances = {r["iteration"]: r["state_distance"] for r in logged if r.get("event") == "learner"}
+    for i, k in enumerate(picked["iteration"]):
+        assert picked["state_distance"][i] == pytest.approx(min(d[i] for d in distances.values()))
+        assert picked["state_distance"][i] == pytest.approx(distances[k][i])
     label = "ML-IRL agent closest to the expert's states"
     assert results["results"][label]["deterministic"]["method"] == picked["final"]["deterministic"]
     for i, seed in enumerate((0, 1)):

@@ -488,7 +488,8 @@ def closest_agents(
     final |= evaluate_policies(policies, evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED)
     return {
         "final": final,
-        "iteration": list(learner.closest.iteration),
+        # as the metrics log numbers it: the iteration whose SAC phase trained this agent
+        "iteration": [k + 1 for k in learner.closest.iteration],
         "state_distance": (-learner.closest.score).tolist(),
     }
 
