@@ -75,7 +75,10 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
         *run_dir.glob("stages/*/done.json"),
         *run_dir.parent.glob("baselines/*/done.json"),
     ]:
-        final = json.loads(done.read_text()).get("final")
+        stage = json.loads(done.read_text())
+        if (picked := stage.get("closest")) is not None:  # the agents closest to the expert
+            others.append(picked["final"])
+        final = stage.get("final")
         if final is None:  # a stage that evaluates nothing in the destination
             continue
         (truth if "true_reward" in done.parent.name or "baselines" in str(done) else others).append(
@@ -392,7 +395,11 @@ def test_retrain_readout_trains_a_fresh_sac_on_another_methods_learned_reward(
         ["1_airl_destination", "2_sac_true_reward", "3_sac_learned_reward"],
         method="airl",
     )
-    assert list(results["results"]) == ["AIRL agent", "SAC retrained on the learned reward"]
+    assert list(results["results"]) == [
+        "AIRL agent",
+        "AIRL agent closest to the expert's states",
+        "SAC retrained on the learned reward",
+    ]
     # The retrained SAC is a fresh one in the destination, trained on the exported rewards.
     refs = json.loads((tmp_path / "run" / "rewards.json").read_text())["rewards"]
     assert len(reward_learners) == 2  # AIRL's agent, then one fresh SAC

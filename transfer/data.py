@@ -48,6 +48,7 @@ def main(args) -> int:
         config.dst,
         load_demos(config.demos, config.demo_episodes),
         evaluate_env=config.dst,
+        closest=True,
     )
     baseline = ground_truth(pipeline, "2_sac_true_reward", config.dst)
     labels = readouts("data_transfer", config.method)

@@ -55,12 +55,13 @@ def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str
 
 
 def evaluate_policies(
-    policies: list[Policy], env: str, episodes: int, seed: int
+    policies: list[Policy], env: str, episodes: int, seed: int, members: list[int] | None = None
 ) -> dict[str, list[float]]:
     """Deterministic and stochastic true returns of each policy (mean over ``episodes``), the
-    stochastic ones on member i's own stream."""
+    stochastic ones on its member's own stream (``members``: whose policies these are; by
+    default 0, 1, ...)."""
     det, sto = [], []
-    for member, policy in enumerate(policies):
+    for member, policy in zip(members or range(len(policies)), policies, strict=True):
         rng = np.random.default_rng([seed, member])
         det.append(float(evaluate(policy, env, episodes, seed=seed).mean()))
         sto.append(
@@ -339,10 +340,16 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
 
 
 def learner_stage(
-    run: Run, stage: str, env: str, demos: Demonstrations, evaluate_env: str | None
+    run: Run,
+    stage: str,
+    env: str,
+    demos: Demonstrations,
+    evaluate_env: str | None,
+    closest: bool = False,
 ) -> dict[str, Any]:
     """The run's method (``config.method``) in ``env`` on ``demos``; checkpointed; evaluated in
-    ``evaluate_env``; its rewards (for a method that learns one) exported to the registry."""
+    ``evaluate_env``; its rewards (for a method that learns one) exported to the registry; with
+    ``closest``, its agents closest to the expert's states too (``closest_agents``)."""
     if (result := run.done(stage)) is not None:
         run.say(f"{stage}: already done")
         return result
@@ -426,7 +433,7 @@ def learner_stage(
         iteration=learner.iteration,
         stage=stage,
     )
-    picked = closest_agents(run, stage, learner, evaluate_env)
+    picked = closest_agents(run, stage, learner, evaluate_env, curve) if closest else None
     if not method.learns_reward:
         return run.finish(
             stage,
@@ -467,11 +474,13 @@ def learner_stage(
 
 
 def closest_agents(
-    run: Run, stage: str, learner: Learner, evaluate_env: str | None
+    run: Run, stage: str, learner: Learner, evaluate_env: str | None, curve: list[dict]
 ) -> dict[str, Any] | None:
     """The agents of the iterations whose states came closest to the expert's (a learner with
     a reward around SAC: ``READOUTS``): saved beside the final ones (``policies-closest``) and
-    evaluated as the final ones are, with the iteration and distance that picked each."""
+    evaluated as the final ones are (a member picked at the last iteration is the final agent:
+    its final evaluation, ``curve[-1]``, serves), with the iteration and distance that picked
+    each."""
     if not isinstance(learner, RewardLearner) or evaluate_env is None:
         return None
     cfg = run.config
@@ -484,8 +493,15 @@ def closest_agents(
         iteration=learner.iteration,
         stage=stage,
     )
+    again = [m for m, k in enumerate(learner.closest.iteration) if k + 1 != learner.iteration]
+    fresh = evaluate_policies(
+        [policies[m] for m in again], evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED, again
+    )
     final = {"step": learner.agent.steps}
-    final |= evaluate_policies(policies, evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED)
+    for mode, values in fresh.items():
+        final[mode] = list(curve[-1][mode])
+        for m, value in zip(again, values, strict=True):
+            final[mode][m] = value
     return {
         "final": final,
         # as the metrics log numbers it: the iteration whose SAC phase trained this agent
