@@ -263,6 +263,20 @@ def baseline_key(cfg: PipelineConfig, env: str) -> str:
     return hashlib.sha256(inputs.encode()).hexdigest()[:16]
 
 
+def publish_policies(files: list[Path], target: Path) -> None:
+    """Copy policy ``files`` into the folder ``target`` with one rename, so that a run reusing
+    a baseline never reads half-copied files; if another run got there first (with the same,
+    deterministic policies), keep its copy."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".policies-"))
+    for file in files:
+        shutil.copy2(file, staging / file.name)
+    try:
+        os.rename(staging, target)
+    except OSError:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
 def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
     """Make the baseline ``folder`` (for ``inputs``) from a cached one of the same settings for
     more seeds, if one is there: its members' curves and policies, sliced. A population member
@@ -273,10 +287,10 @@ def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
     wanted = {key: value for key, value in inputs.items() if key != "seeds"}
     for done in sorted(folder.parent.glob("*/done.json")):
         cached = storage.read_json(done)
-        key, seeds = cached.get("key", {}), cached.get("key", {}).get("seeds", [])
-        if {k: v for k, v in key.items() if k != "seeds"} != wanted or not set(
-            inputs["seeds"]
-        ) <= set(seeds):
+        key = cached.get("key", {})
+        seeds = key.get("seeds", [])
+        same = {k: v for k, v in key.items() if k != "seeds"} == wanted
+        if not same or not set(inputs["seeds"]) <= set(seeds):
             continue
         rows = [seeds.index(seed) for seed in inputs["seeds"]]
 
@@ -284,15 +298,12 @@ def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
             return {k: [v[i] for i in rows] if isinstance(v, list) else v for k, v in entry.items()}
 
         if (done.parent / "policies").is_dir():
-            staging = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".policies-"))
-            for seed in inputs["seeds"]:
-                for file in (done.parent / "policies").glob(f"seed-{seed}.*"):
-                    shutil.copy2(file, staging / file.name)
-            folder.mkdir(exist_ok=True)
-            try:
-                os.rename(staging, folder / "policies")
-            except OSError:  # another run made it first
-                shutil.rmtree(staging, ignore_errors=True)
+            files = [
+                file
+                for seed in inputs["seeds"]
+                for file in (done.parent / "policies").glob(f"seed-{seed}.*")
+            ]
+            publish_policies(files, folder / "policies")
         storage.atomic_write_json(
             folder / "done.json",
             {
@@ -320,13 +331,7 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     result = train_and_evaluate(run, stage, env, rewards=None)
     policies = run.stage_dir(stage) / "policies"
     if not cache.exists() and policies.is_dir() and not (cache.parent / "policies").exists():
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=cache.parent, prefix=".policies-"))
-        shutil.copytree(policies, staging, dirs_exist_ok=True)
-        try:  # one rename: a run reusing the baseline never reads half-copied files
-            os.rename(staging, cache.parent / "policies")
-        except OSError:  # another run got there first, with the same (deterministic) policies
-            shutil.rmtree(staging, ignore_errors=True)
+        publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
     if not cache.exists():
         storage.atomic_write_json(
             cache,
