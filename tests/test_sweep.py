@@ -17,6 +17,7 @@ from transfer.experiments.sweeps import SweepError, parse_spec
 from transfer.experiments.sweeps import status as sweep_status
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.xdist_group("ray")  # one worker, so one Ray head for the module
 
 
 @pytest.fixture(scope="module")
