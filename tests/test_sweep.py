@@ -296,6 +296,20 @@ def test_killed_sweep_resumes_its_runs_without_redoing_finished_stages(
     )
 
 
+def test_status_piped_into_a_reader_that_leaves_stops_without_a_traceback() -> None:
+    folder = ROOT / "results" / "table2-paper" / "sharpening"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "transfer.sweep", "status", str(folder)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    child.stdout.close()  # the reader is gone before the first line is written
+    stderr = child.stderr.read().decode()
+    assert child.wait(timeout=60) == 141, stderr
+    assert stderr == ""
+
+
 def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     (tmp_path / "bad.toml").write_text("budget = [")
     for args, message in (
