@@ -160,6 +160,36 @@ def test_logged_pull_of_each_term_is_the_norm_of_its_gradient(demos) -> None:
     np.testing.assert_allclose(pull["weight_decay"], 0.5 * norms(params), rtol=1e-5)
 
 
+def test_the_loss_leaves_the_level_free_and_the_level_penalty_pulls_it_to_zero(demos) -> None:
+    """ML-IRL's loss sums r over T steps of both the agent's and the expert's episodes, so its
+    gradient on the reward's output bias (the level) is T - T = 0; the level penalty's is
+    2 mu mean_s r(s) over the gradient's states, which pulls a reward shifted up back down."""
+
+    def first_step(**options) -> tuple[float, dict]:
+        learner = MLIRL("Pendulum-v1", demos, [0], config(reward_weight_decay=0.0, **options))
+        with torch.no_grad():
+            learner.biases[-1] += 3.0
+        seen, step = {}, learner.optimizer.step
+
+        def capture() -> None:
+            seen["bias_grad"] = float(learner.biases[-1].grad.sum())
+            step()
+
+        learner.optimizer.step = capture
+        history = []
+        learner.learn(1, log=history.append)
+        return seen["bias_grad"], history[0]
+
+    free, plain = first_step()
+    pulled, record = first_step(reward_level_penalty=0.5)
+    assert abs(free) < 1e-3 and plain["reward_pull"]["level_penalty"] == [0.0]
+    # 2 agent episodes and 1 expert episode of 200 steps: the level is their weighted mean
+    level = (2 * record["reward_agent"][0] + record["reward_expert"][0]) / 3
+    assert level > 2.5
+    np.testing.assert_allclose(pulled, 2 * 0.5 * level, rtol=1e-3)
+    assert record["reward_pull"]["level_penalty"][0] > 0
+
+
 def test_logged_clamp_shares_follow_the_clamp(demos) -> None:
     def shares(clamp: float | None) -> tuple[list[float], list[float]]:
         history = []

@@ -756,6 +756,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.reward", "--set", "seeds=[0,0]", *out), "--seeds sets it"),
         (("transfer.reward", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5: at least 1"),
         (("transfer.reward", "--set", "restarts=0", *out), "restarts=0: at least 1"),
+        (
+            ("transfer.data", "--set", "learner.reward_level_penalty=-1", *out),
+            "learner.reward_level_penalty=-1.0: at least 0",
+        ),
         (("transfer.reward", "--set", "learner.sac.gamma=2", *out), "learner.sac.gamma=2.0"),
         (("transfer.reward", "--set", "learner.obs_indices=[0,500]", *out), "obs_indices"),
         (

@@ -10,7 +10,7 @@ sharpened, and whether it is the reward or the agent that lags:
                               two terms): for ML-IRL's linear loss it grows without bound unless
                               the agent catches up or the reward is regularized;
     exported_reward_std       the spread of the exported reward over the gradient's states;
-    reward_pull               how hard the gradient penalty and the weight decay pull the reward's
+    reward_pull               how hard the penalties and the weight decay pull the reward's
                               weights, relative to the loss (norms of their grad_theta): a
                               regularizer far below 1 there does not act, whatever its setting;
     expert_log_likelihood     mean_t log pi_k(a_t | s_t) over the expert's steps, pi_k the agent
@@ -39,7 +39,8 @@ from transfer.errors import TransferError
 
 def _regularizers_pull(record: dict[str, Any]) -> np.ndarray:
     pull = record["reward_pull"]
-    return np.add(pull["grad_penalty"], pull["weight_decay"]) / np.maximum(pull["loss"], 1e-12)
+    terms = [value for name, value in pull.items() if name != "loss"]  # penalties, weight decay
+    return np.sum(terms, axis=0) / np.maximum(pull["loss"], 1e-12)
 
 
 #: (title, function of a record giving one value per member, y scale), in the order plotted.

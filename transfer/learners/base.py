@@ -9,7 +9,12 @@ Each iteration k, for every member (seed) of the population at once:
     Expert samples: trajectories tau_E drawn from the demonstrations.
     Reward update:  one Adam step on the method's loss L(theta; tau_E, tau_A) (``RewardLearner.loss``),
                     plus an optional gradient penalty lambda mean_s ||grad_s r(s)||^2 over the
-                    states of tau_E and tau_A (``reward_grad_penalty``).
+                    states of tau_E and tau_A (``reward_grad_penalty``) and an optional level
+                    penalty mu (mean_s r(s))^2 over the same states (``reward_level_penalty``).
+                    ML-IRL's loss E_A[sum_t r] - E_E[sum_t r] does not change when a constant
+                    is added to r (both sums run over T steps), so the reward's level is free and
+                    drifts; the level penalty pins it near 0, away from the output clamp, and
+                    spares SAC's critic the chase of a moving level (it changes no ranking).
 
 A method is its loss (and, for the adversarial ones, the reward SAC trains on and the extra
 networks its loss needs); everything else lives here: the population of reward networks
@@ -98,6 +103,9 @@ class LearnerConfig:
     reward_grad_penalty: float = 0.0
     """lambda of the gradient penalty lambda mean_s ||grad_s r(s)||^2 over each gradient's expert
     and agent states, per member (0: none)"""
+    reward_level_penalty: float = 0.0
+    """mu of the level penalty mu (mean_s r(s))^2 over each gradient's expert and agent states,
+    per member (0: none): the one direction ML-IRL's loss leaves free"""
     reward_input_norm: bool = False
     """feed the reward (x - mean) / std of its entries over the expert's states (entries that the
     expert holds constant are only shifted)"""
@@ -142,6 +150,7 @@ class LearnerConfig:
                 "reward_clamp: positive, or null for none": self.reward_clamp is not None
                 and not self.reward_clamp > 0,
                 "reward_grad_penalty: at least 0": not self.reward_grad_penalty >= 0,
+                "reward_level_penalty: at least 0": not self.reward_level_penalty >= 0,
                 "average_window: at least 1": self.average_window < 1,
                 "obs_indices: distinct entries of the observation": indices is not None
                 and (
@@ -499,35 +508,36 @@ class RewardLearner:
         (grad,) = torch.autograd.grad(self.reward(obs, actions).sum(), obs, create_graph=True)
         return grad.pow(2).sum(-1).mean(-1)
 
-    def _add_penalty_and_pull(self, penalty: torch.Tensor) -> dict[str, list[float]]:
-        """Add lambda grad_theta penalty to the loss's gradients (already in ``.grad``) and return,
-        per member, how hard each term pulls the reward's weights: the norms of grad_theta of the
-        loss, of lambda * penalty and of Adam's L2 term wd * theta (coupled: it joins the gradient).
+    def _add_penalties_and_pull(
+        self, penalties: dict[str, tuple[float, torch.Tensor]]
+    ) -> dict[str, list[float]]:
+        """Add grad_theta of each weighted penalty, ``name: (weight, penalty (N,))``, to the loss's
+        gradients (already in ``.grad``) and return, per member, how hard each term pulls the
+        reward's weights: the norms of grad_theta of the loss, of each weight * penalty and of
+        Adam's L2 term wd * theta (coupled: it joins the gradient).
 
         A regularizer acts only as far as its pull compares with the loss's: ML-IRL's loss sums T
         steps, so a lambda or a weight decay that would be strong against a per-state loss can be
         negligible against it."""
         params = self.net.parameters
         loss_grads = [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
-        penalty_grads = [torch.zeros_like(p) for p in params]
-        if self.config.reward_grad_penalty:
-            grads = torch.autograd.grad(
-                (self.config.reward_grad_penalty * penalty).sum(), params, allow_unused=True
-            )
-            for p, total, g in zip(params, penalty_grads, grads, strict=True):
-                if g is not None:
-                    total += g
-                    p.grad = g if p.grad is None else p.grad + g
 
         def norms(tensors: list[torch.Tensor]) -> list[float]:
             squares = sum(t.detach().pow(2).flatten(1).sum(1) for t in tensors)
             return squares.sqrt().tolist()
 
-        return {
-            "loss": norms(loss_grads),
-            "grad_penalty": norms(penalty_grads),
-            "weight_decay": norms([self.config.reward_weight_decay * p for p in params]),
-        }
+        pull = {"loss": norms(loss_grads)}
+        for name, (weight, penalty) in penalties.items():
+            penalty_grads = [torch.zeros_like(p) for p in params]
+            if weight:
+                grads = torch.autograd.grad((weight * penalty).sum(), params, allow_unused=True)
+                for p, total, g in zip(params, penalty_grads, grads, strict=True):
+                    if g is not None:
+                        total += g
+                        p.grad = g if p.grad is None else p.grad + g
+            pull[name] = norms(penalty_grads)
+        pull["weight_decay"] = norms([self.config.reward_weight_decay * p for p in params])
+        return pull
 
     def step(self) -> dict[str, Any]:
         """One iteration for every member; returns its metrics."""
@@ -558,6 +568,11 @@ class RewardLearner:
             if cfg.reward_grad_penalty
             else torch.zeros(self.n)
         )
+        level = (
+            self.reward(states, actions).mean(-1)  # (N,): its own graph, the loss's is freed
+            if cfg.reward_level_penalty
+            else torch.zeros(self.n)
+        )
         # the picks: theta_k, under which SAC just reached this return / came this close
         distance = state_distance(self._inputs(agent_obs), self._inputs(expert_obs))  # (N,)
         self.oracle.offer(agent_true.sum(-1).mean(-1), self.net.parameters, self.iteration)
@@ -566,7 +581,12 @@ class RewardLearner:
         if self.extra_optimizer:
             self.extra_optimizer.zero_grad(set_to_none=True)
         loss.sum().backward()
-        pull = self._add_penalty_and_pull(penalty)
+        pull = self._add_penalties_and_pull(
+            {
+                "grad_penalty": (cfg.reward_grad_penalty, penalty),
+                "level_penalty": (cfg.reward_level_penalty, level.pow(2)),
+            }
+        )
         self.optimizer.step()
         if self.extra_optimizer:
             self.extra_optimizer.step()
