@@ -160,6 +160,9 @@ def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
         ((tmp_path,), "no config.json"),
         ((tmp_path / "done", "--learning", tmp_path / "l.png"), "no metrics.jsonl"),
         ((tmp_path / "done", "--learning", tmp_path / "l.txt"), "a .png file"),
+        ((tmp_path / "done", "--learning-at", "100,x"), "comma-separated integers"),
+        ((tmp_path / "done", "--learning-at", "0,100"), "iterations start at 1"),
+        ((tmp_path / "done", "--learning-at", "100"), "no metrics.jsonl"),
     ):
         result = subprocess.run(
             [sys.executable, "-m", "transfer.table", *map(str, args)],
@@ -348,7 +351,13 @@ def test_read_out_settings_are_not_changes_to_what_a_run_learns() -> None:
 def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -> None:
     import gzip
 
-    from transfer.analysis.learning import LearningError, curves, learner_records, plot_learning
+    from transfer.analysis.learning import (
+        LearningError,
+        curves,
+        learner_records,
+        markdown_at,
+        plot_learning,
+    )
     from transfer.analysis.learning import markdown as learning_markdown
 
     def record(iteration: int, value: float) -> str:
@@ -392,6 +401,13 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     calm = [dict(r, expert_on_clamp=[0.2, 0.0]) for r in stages["1_ml_irl_source"]]
     assert "many of the expert's states" not in learning_markdown({"s": calm}, [7, 8])
     assert "exported reward's spread" not in panels  # not logged: left out, not invented
+    # asked for 2 and 9: iteration 2, and the last logged (3) for an iteration past the end
+    at = markdown_at(stages, [2, 9]).splitlines()
+    assert at[2] == (
+        "| iteration | agent's true return | reward gap: expert - agent states"
+        " | expert states on the reward's clamp |"
+    )
+    assert at[4:] == ["| 2 | 2 -2 | 2 1 | 0.2 0 |", "| 3 | 3 -3 | 3 2 | 0.3 0 |"]
     plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
     assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (tmp_path / "empty").mkdir()

@@ -12,17 +12,19 @@ bootstrap interval, and the rank correlation over seeds.
 
 ``--learning PNG`` plots each run's learner iterations, a row of panels per run and a line per
 seed (``transfer.analysis.learning``: the agent's true return, the learned reward's per-step
-correlation with the true one, the expert-minus-agent reward gap, the reward's spread).
+correlation with the true one, the expert-minus-agent reward gap, the reward's spread);
+``--learning-at 100,250,500`` tabulates them per seed at those iterations.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from pathlib import Path
 
 from rewards import storage
-from transfer.analysis.learning import LearningError, learner_records, plot_learning
+from transfer.analysis.learning import LearningError, learner_records, markdown_at, plot_learning
 from transfer.analysis.table import TableError, budget_comparison, group, markdown, run_rows
 from transfer.cli import ArgumentParser, UsageError, check_output_file, run
 
@@ -51,17 +53,40 @@ def build_parser() -> ArgumentParser:
         metavar="PNG",
         help="also plot each run's learner iterations per seed into this PNG",
     )
+    parser.add_argument(
+        "--learning-at",
+        type=iterations_list,
+        default=None,
+        metavar="K1,K2",
+        help="also tabulate each run's learner at these iterations, per seed (true return, "
+        "per-step correlation, reward gap, expert states on the clamp)",
+    )
     return parser
+
+
+def iterations_list(text: str) -> list[int]:
+    """argparse type: comma-separated iterations, each at least 1."""
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: comma-separated integers") from None
+    if min(values) < 1:
+        raise argparse.ArgumentTypeError(f"{text}: iterations start at 1")
+    return values
 
 
 def main(args) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.json, "--json", ".json")
     check_output_file(args.learning, "--learning", ".png")
-    rows, learning, seeds = [], {}, {}
+    rows, learning, seeds, at = [], {}, {}, []
     for folder in args.runs:
         try:
             rows += run_rows(folder)
+            if args.learning_at:
+                at.append(
+                    f"`{folder}`\n\n" + markdown_at(learner_records(folder), args.learning_at)
+                )
             if args.learning:
                 for stage, records in learner_records(folder).items():
                     label = f"{folder.name}, {stage}"
@@ -75,6 +100,9 @@ def main(args) -> int:
         text += "\n\nHow well the `quick` budget predicts the `paper` one:\n\n" + budget_comparison(
             rows
         )
+    if at:
+        text += "\n\nThe learners at iterations " + ", ".join(map(str, args.learning_at))
+        text += " (`--learning-at`):\n\n" + "\n\n".join(at)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")

@@ -179,3 +179,39 @@ def markdown(stages: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
             ]
         lines.append("")
     return "\n".join(lines).rstrip()
+
+
+#: The panels ``markdown_at`` tabulates: the ones that tell a sharpening reward from a healthy one.
+AT_PANELS = (
+    "agent's true return",
+    "learned vs true reward, per-step r",
+    "reward gap: expert - agent states",
+    "expert states on the reward's clamp",
+)
+
+
+def markdown_at(stages: dict[str, list[dict[str, Any]]], iterations: list[int]) -> str:
+    """Per learner stage, a row per asked iteration (the last logged at or before it; a run that
+    ends sooner, its last): each panel's values per seed, in the order of the run's seeds."""
+    lines = []
+    for stage, records in stages.items():
+        panels = curves(records)
+        titles = [title for title in AT_PANELS if title in panels]
+        lines += [
+            f"Learner `{stage}`, per seed:",
+            "",
+            "| iteration | " + " | ".join(titles) + " |",
+            "|---|" + "---|" * len(titles),
+        ]
+        logged = panels[titles[0]][0]
+        rows = sorted(
+            {int(logged[max(np.searchsorted(logged, k, "right") - 1, 0)]) for k in iterations}
+        )
+        for iteration in rows:
+            cells = []
+            for title in titles:
+                its, values = panels[title]
+                cells.append(" ".join(f"{v:.3g}" for v in values[its.tolist().index(iteration)]))
+            lines.append(f"| {iteration} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines).rstrip()
