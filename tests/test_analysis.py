@@ -50,13 +50,13 @@ def test_the_ratios_interval_resamples_each_seed_with_its_own_ground_truth() -> 
     )
 
 
-def test_budget_agreement_bootstraps_the_mean_difference_and_ranks_the_seeds() -> None:
+def test_paired_ratios_bootstrap_the_mean_difference_and_rank_the_seeds() -> None:
     from scipy import stats
 
-    from transfer.analysis.stats import budget_agreement
+    from transfer.analysis.stats import paired_ratios
 
     cheap, expensive = [0.5, 0.9, 0.7, 0.2, 0.6], [0.7, 0.95, 0.9, 0.3, 0.5]
-    result = budget_agreement(range(5), cheap, expensive)
+    result = paired_ratios(range(5), cheap, expensive)
     d = np.subtract(expensive, cheap)
     assert result.mean_difference == pytest.approx(d.mean())
     low, high = result.interval
@@ -71,9 +71,9 @@ def test_budget_agreement_bootstraps_the_mean_difference_and_ranks_the_seeds() -
     ).confidence_interval
     assert (low, high) == pytest.approx((reference.low, reference.high))
     assert result.spearman == pytest.approx(stats.spearmanr(cheap, expensive).statistic)
-    two = budget_agreement([0, 1], cheap[:2], expensive[:2])
+    two = paired_ratios([0, 1], cheap[:2], expensive[:2])
     assert two.interval is None and two.spearman is None  # two seeds say nothing
-    flat = budget_agreement(range(3), [0.5, 0.5, 0.5], [0.4, 0.6, 0.7])
+    flat = paired_ratios(range(3), [0.5, 0.5, 0.5], [0.4, 0.6, 0.7])
     assert flat.spearman is None and flat.interval is not None  # no ranking on a constant side
 
 
@@ -263,6 +263,52 @@ def test_budget_comparison_pairs_a_settings_quick_and_paper_ratios_seed_by_seed(
         cwd=ROOT,
     )
     assert result.returncode == 0 and "0.50->0.60" in result.stdout, result.stderr
+
+
+def test_defaults_comparison_pairs_each_change_with_the_defaults_run_seed_by_seed(tmp_path) -> None:
+    from transfer.analysis.table import defaults_comparison
+
+    truth = [400.0, 400.0, 400.0, 400.0]
+    defaults = fake_run(
+        tmp_path / "defaults",
+        "reward_transfer",
+        {"2_sac_learned_reward": [100, 200, 300, 400], "3_sac_true_reward": truth},
+        seeds=(0, 1, 2, 3),
+    )
+    changed = fake_run(  # seeds 0-2 shared: +0.25, 0, +0.25 on them
+        tmp_path / "changed",
+        "reward_transfer",
+        {"2_sac_learned_reward": [200, 200, 400], "3_sac_true_reward": truth[:3]},
+        obs_indices=None,
+    )
+    elsewhere = fake_run(  # the same change at another budget: no defaults run to pair it with
+        tmp_path / "elsewhere",
+        "reward_transfer",
+        {"2_sac_learned_reward": [0, 0, 0], "3_sac_true_reward": truth[:3]},
+        budget="paper",
+        obs_indices=None,
+    )
+    rows = [r for folder in (defaults, changed, elsewhere) for r in run_rows(folder)]
+    table = defaults_comparison(rows).splitlines()
+    assert len(table) == 3  # header, rule, one pair
+    cells = [c.strip() for c in table[2].split("|")]
+    assert cells[1:5] == [
+        "reward transfer",
+        "quick",
+        "`learner.obs_indices=all`",
+        "SAC on the learned reward",
+    ]
+    assert cells[5] == "0,1,2" and cells[6] == "0.50" and cells[7] == "0.67"
+    assert cells[8] == "0.25->0.50 0.50->0.50 0.75->1.00"
+    assert cells[9] == "+0.17 [+0.00, +0.25]" and cells[10] == "+0.87"  # tied ranks
+    assert "No changed setting" in defaults_comparison(run_rows(defaults))
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.table", str(defaults), str(changed), "--versus-defaults"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert result.returncode == 0 and "0.25->0.50 0.50->0.50" in result.stdout, result.stderr
 
 
 def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:

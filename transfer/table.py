@@ -8,7 +8,9 @@ and ``--json`` writes the rows as JSON. This is how the README's tables are made
 
 ``--budgets`` adds how well the ``quick`` budget predicts the ``paper`` one: for every setting run
 at both, on the seeds they share, the per-seed ratios side by side, their mean difference with a
-bootstrap interval, and the rank correlation over seeds.
+bootstrap interval, and the rank correlation over seeds. ``--versus-defaults`` pairs every
+changed setting with the defaults' run of the same experiment, budget and read-out the same
+way: an ablation table of per-seed effects with the interval of the mean effect.
 
 ``--learning PNG`` plots each run's learner iterations, a row of panels per run and a line per
 seed (``transfer.analysis.learning``: the agent's true return, the learned reward's per-step
@@ -25,7 +27,14 @@ from pathlib import Path
 
 from rewards import storage
 from transfer.analysis.learning import LearningError, learner_records, markdown_at, plot_learning
-from transfer.analysis.table import TableError, budget_comparison, group, markdown, run_rows
+from transfer.analysis.table import (
+    TableError,
+    budget_comparison,
+    defaults_comparison,
+    group,
+    markdown,
+    run_rows,
+)
 from transfer.cli import ArgumentParser, UsageError, check_output_file, run
 
 
@@ -45,6 +54,12 @@ def build_parser() -> ArgumentParser:
         "--budgets",
         action="store_true",
         help="also compare each setting's quick and paper budgets on the seeds they share",
+    )
+    parser.add_argument(
+        "--versus-defaults",
+        action="store_true",
+        help="also compare each changed setting with the defaults' run of the same experiment, "
+        "budget and read-out, seed by seed (an ablation table)",
     )
     parser.add_argument(
         "--learning",
@@ -100,6 +115,9 @@ def main(args) -> int:
         text += "\n\nHow well the `quick` budget predicts the `paper` one:\n\n" + budget_comparison(
             rows
         )
+    if args.versus_defaults:
+        text += "\n\nEach change against the defaults, on the seeds both ran:\n\n"
+        text += defaults_comparison(rows)
     if at:
         text += "\n\nThe learners at iterations " + ", ".join(map(str, args.learning_at))
         text += " (`--learning-at`):\n\n" + "\n\n".join(at)

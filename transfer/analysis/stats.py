@@ -114,31 +114,32 @@ def ratio_summary(
 
 
 @dataclass(frozen=True)
-class BudgetAgreement:
-    """How well a cheap budget's per-seed ratios predict an expensive one's, on the same seeds:
-    d_i = r_i(expensive) - r_i(cheap)."""
+class PairedRatios:
+    """Two runs' per-seed ratios on the same seeds, d_i = r_i(other) - r_i(base): a cheap budget
+    against an expensive one (does it predict it?), or a default against a change (what does
+    the change do, seed by seed?)."""
 
     seeds: list[int]
-    cheap: list[float]
-    """per-seed ratio m_i / g_i at the cheap budget"""
-    expensive: list[float]
-    """per-seed ratio at the expensive budget"""
+    base: list[float]
+    """per-seed ratio m_i / g_i of the base run (the cheap budget, the defaults)"""
+    other: list[float]
+    """per-seed ratio of the other run"""
     mean_difference: float
     """mean_i d_i"""
     interval: tuple[float, float] | None
     """95% percentile bootstrap interval of mean_i d_i over seeds (None: under three seeds)"""
     spearman: float | None
-    """rank correlation over seeds of the two budgets' ratios (None: under three seeds, or a
-    constant side): does the cheap budget find the weak seeds?"""
+    """rank correlation over seeds of the two runs' ratios (None: under three seeds, or a
+    constant side): does the base run find the other's weak seeds?"""
 
 
-def budget_agreement(
-    seeds: Sequence[int], cheap: Sequence[float], expensive: Sequence[float], seed: int = 0
-) -> BudgetAgreement:
-    """Compare per-seed ratios of one setting at two budgets; ``seed`` fixes the bootstrap."""
-    a, b = np.asarray(cheap, dtype=float), np.asarray(expensive, dtype=float)
+def paired_ratios(
+    seeds: Sequence[int], base: Sequence[float], other: Sequence[float], seed: int = 0
+) -> PairedRatios:
+    """Compare two runs' per-seed ratios on the same seeds; ``seed`` fixes the bootstrap."""
+    a, b = np.asarray(base, dtype=float), np.asarray(other, dtype=float)
     if not (len(seeds) == len(a) == len(b)) or len(a) == 0:
-        raise ValueError("need one ratio per seed at each budget")
+        raise ValueError("need one ratio per seed in each run")
     d = b - a
     interval = spearman = None
     if len(d) >= MIN_SEEDS_FOR_INTERVAL:
@@ -147,10 +148,10 @@ def budget_agreement(
             interval = _percentile_interval((d,), np.mean, seed)
         if np.ptp(a) > 0 and np.ptp(b) > 0:
             spearman = float(stats.spearmanr(a, b).statistic)
-    return BudgetAgreement(
+    return PairedRatios(
         seeds=[int(s) for s in seeds],
-        cheap=a.tolist(),
-        expensive=b.tolist(),
+        base=a.tolist(),
+        other=b.tolist(),
         mean_difference=float(d.mean()),
         interval=interval,
         spearman=spearman,

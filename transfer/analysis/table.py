@@ -18,7 +18,7 @@ import numpy as np
 
 from envs.ant import FEATURE_SETS
 from rewards import storage
-from transfer.analysis.stats import RatioSummary, budget_agreement, ratio_summary
+from transfer.analysis.stats import RatioSummary, paired_ratios, ratio_summary
 from transfer.errors import TransferError
 from transfer.methods import readouts
 
@@ -236,39 +236,78 @@ def _on_seeds(summary: RatioSummary, seeds: list[int]) -> RatioSummary:
     )
 
 
+def _paired_lines(pairs: list[tuple[Row, Row]], columns: list[str]) -> list[str]:
+    """A markdown row per (base, other) pair, on the seeds the two share: the two ratios there,
+    the per-seed ratios side by side, the mean difference with its interval, the Spearman.
+    ``columns`` are the first cells of each row, one per pair, then the pair itself."""
+    lines = []
+    for first, (a, b) in zip(columns, pairs, strict=True):
+        seeds = [s for s in a.summary.seeds if s in b.summary.seeds]
+        if not seeds:
+            continue
+        shared = [_on_seeds(row.summary, seeds) for row in (a, b)]
+        paired = paired_ratios(seeds, *(r.per_seed for r in shared))
+        interval = (
+            f"[{paired.interval[0]:+.2f}, {paired.interval[1]:+.2f}]" if paired.interval else "n/a"
+        )
+        rho = f"{paired.spearman:+.2f}" if paired.spearman is not None else "n/a"
+        pairs_text = " ".join(
+            f"{x:.2f}->{y:.2f}" for x, y in zip(paired.base, paired.other, strict=True)
+        )
+        lines.append(
+            f"| {first} | {','.join(map(str, seeds))} | {shared[0].ratio:.2f} | "
+            f"{shared[1].ratio:.2f} | {pairs_text} | {paired.mean_difference:+.2f} {interval} | "
+            f"{rho} |"
+        )
+    return lines
+
+
 def budget_comparison(rows: list[Row], cheap: str = "quick", expensive: str = "paper") -> str:
     """For every setting and read-out run at both budgets, on the seeds they share: the two
-    ratios on those seeds, the per-seed ratios side by side, the mean difference with its interval, and the
-    rank correlation over seeds; a markdown table (no rows: a sentence saying so)."""
-    lines = [
-        f"| kind | changes from the defaults | read-out | seeds | {cheap} | {expensive} | per-seed {cheap} -> {expensive} | mean difference, 95% CI | Spearman over seeds |",
-        "|---|---|---|---|---|---|---|---|---|",
+    ratios on those seeds, the per-seed ratios side by side, the mean difference with its
+    interval, and the rank correlation over seeds; a markdown table (no rows: a sentence)."""
+    pairs = [
+        (a, b)
+        for a in rows
+        for b in rows
+        if (a.kind, a.changes, a.readout) == (b.kind, b.changes, b.readout)
+        and (a.budget, b.budget) == (cheap, expensive)
     ]
-    for a in rows:
-        for b in rows:
-            same = (a.kind, a.changes, a.readout) == (b.kind, b.changes, b.readout)
-            if not same or (a.budget, b.budget) != (cheap, expensive):
-                continue
-            seeds = [s for s in a.summary.seeds if s in b.summary.seeds]
-            if not seeds:
-                continue
-            shared = [_on_seeds(row.summary, seeds) for row in (a, b)]
-            agreement = budget_agreement(seeds, *(r.per_seed for r in shared))
-            interval = (
-                f"[{agreement.interval[0]:+.2f}, {agreement.interval[1]:+.2f}]"
-                if agreement.interval
-                else "n/a"
-            )
-            rho = f"{agreement.spearman:+.2f}" if agreement.spearman is not None else "n/a"
-            pairs = " ".join(
-                f"{x:.2f}->{y:.2f}"
-                for x, y in zip(agreement.cheap, agreement.expensive, strict=True)
-            )
-            lines.append(
-                f"| {a.kind.replace('_', ' ')} | `{a.changes}` | {a.readout} | "
-                f"{','.join(map(str, seeds))} | {shared[0].ratio:.2f} | {shared[1].ratio:.2f} | "
-                f"{pairs} | {agreement.mean_difference:+.2f} {interval} | {rho} |"
-            )
-    if len(lines) == 2:
+    columns = [f"{a.kind.replace('_', ' ')} | `{a.changes}` | {a.readout}" for a, _ in pairs]
+    lines = _paired_lines(pairs, columns)
+    if not lines:
         return f"No setting was run at both the `{cheap}` and the `{expensive}` budget on shared seeds."
-    return "\n".join(lines)
+    return "\n".join(
+        [
+            f"| kind | changes from the defaults | read-out | seeds | {cheap} | {expensive} | per-seed {cheap} -> {expensive} | mean difference, 95% CI | Spearman over seeds |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *lines,
+        ]
+    )
+
+
+def defaults_comparison(rows: list[Row]) -> str:
+    """Every changed setting against the defaults of the same experiment, budget and read-out,
+    on the seeds both ran: what the change does seed by seed, with the interval of its mean
+    effect (a paired comparison: each seed's two runs share their ground truth and expert
+    trajectory); a markdown table (no pairs: a sentence)."""
+    pairs = [
+        (a, b)
+        for b in rows
+        for a in rows
+        if a.changes == "defaults" != b.changes
+        and (a.kind, a.budget, a.readout) == (b.kind, b.budget, b.readout)
+    ]
+    columns = [
+        f"{b.kind.replace('_', ' ')} | {b.budget} | `{b.changes}` | {b.readout}" for _, b in pairs
+    ]
+    lines = _paired_lines(pairs, columns)
+    if not lines:
+        return "No changed setting shares seeds with a run of the defaults (same experiment, budget and read-out)."
+    return "\n".join(
+        [
+            "| kind | budget | change | read-out | seeds | defaults | changed | per-seed defaults -> changed | mean difference, 95% CI | Spearman over seeds |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            *lines,
+        ]
+    )

@@ -243,7 +243,7 @@ def paper_budget_note(cfg) -> str:
 def quick_versus_paper(rows: list[dict], paper_rows: list[dict]) -> str:
     """For each paper-budget row, the ``quick`` row of its setting on the seeds both ran: how
     far apart the two budgets' ratios are there (empty when no such row is committed)."""
-    from transfer.analysis.stats import budget_agreement
+    from transfer.analysis.stats import paired_ratios
 
     notes = []
     for paper in paper_rows:
@@ -259,7 +259,7 @@ def quick_versus_paper(rows: list[dict], paper_rows: list[dict]) -> str:
                 [summary["per_seed"][summary["seeds"].index(s)] for s in seeds]
                 for summary in (q, p)
             ]
-            agreement = budget_agreement(seeds, *pick)
+            agreement = paired_ratios(seeds, *pick)
             rho = (
                 f", Spearman {agreement.spearman:+.2f} over seeds"
                 if agreement.spearman is not None
