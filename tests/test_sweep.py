@@ -215,6 +215,8 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
     assert "`learner.obs_indices=all`" in report and "`defaults`" in report  # torso: the default
+    # the change against the defaults, paired on seed 0 (one seed: no interval)
+    assert "| data transfer | smoke | `learner.obs_indices=all` | ML-IRL agent | 0 |" in report
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
     status = sweep("status", str(folder), env=registry_env)
     assert status.stdout.startswith("2 done, 0 running") and "of the ground truth" in status.stdout

@@ -436,8 +436,9 @@ def status(folder: Path) -> str:
 
 
 def report(folder: Path) -> str:
-    """report.md (one table per experiment, a row per setting, seeds merged) and report.png."""
-    from transfer.analysis.table import group, markdown, run_rows
+    """report.md (one table per experiment, a row per setting, seeds merged; where the defaults
+    ran, each change against them seed by seed) and report.png."""
+    from transfer.analysis.table import defaults_comparison, group, markdown, run_rows
 
     sweep, cells = load(folder)
     finished = [c for c in cells if (folder / "cells" / c.name / "results.json").exists()]
@@ -469,6 +470,13 @@ def report(folder: Path) -> str:
             markdown(rows) if rows else "(no finished run)",
             "",
         ]
+        if any(row.changes == "defaults" for row in rows) and len(rows) > 1:
+            lines += [
+                "Each change against the defaults, on the seeds both ran (paired per seed):",
+                "",
+                defaults_comparison(rows),
+                "",
+            ]
     (folder / "report.md").write_text("\n".join(lines))
     if all_rows:
         plot(folder / "report.png", all_rows)
