@@ -324,11 +324,33 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("run", "--set", "seeds=[1]", "--out", str(tmp_path / "x")), "--seeds sets it"),
         (("run", "--parallel", "0", "--out", str(tmp_path / "x")), "--parallel: 0: at least 1"),
         (("run", "--out", str(tmp_path / "bad.toml")), "a file, not a folder"),
+        (("run", "--cells", "data-*", "--out", str(tmp_path / "x")), "matches no cell"),
     ):
         result = sweep(*args, env=registry_env)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
     assert not (tmp_path / "x").exists()  # refused before the sweep folder is made
+
+
+def test_cells_option_keeps_the_matching_cells_in_the_sweeps_order() -> None:
+    from transfer.experiments.sweeps import select
+
+    spec = parse_spec(
+        {
+            "experiments": ["reward", "data"],
+            "seeds": [0, 1],
+            "variants": [{"name": "a", "set": {}}, {"name": "b", "set": {}}],
+        }
+    )
+    cells = spec.cells()
+    assert select(cells, None) == cells
+    chosen = [c.name for c in select(cells, ["data-*", "reward-b-seed1"])]
+    assert chosen == [
+        c.name for c in cells if c.name.startswith("data-") or c.name == "reward-b-seed1"
+    ]
+    assert len(chosen) == 5
+    with pytest.raises(SweepError, match="--cells data-c-\\*: matches no cell"):
+        select(cells, ["data-*", "data-c-*"])
 
 
 def test_grid_values_split_at_the_commas_outside_brackets() -> None:

@@ -35,7 +35,8 @@ seed would alone, up to float rounding in the batched reward.
 
 Cells run as Ray tasks of one CPU each: on a local Ray instance by default (as many at once as
 the machine has cores, or ``--parallel``), or on a cluster with ``--address``. Running the same
-sweep again skips finished cells and resumes the others from their last checkpoint. The cells,
+sweep again skips finished cells and resumes the others from their last checkpoint; ``--cells
+'data-*'`` runs only the cells of those names now (the quicker ones first, say). The cells,
 their folders and their execution: ``transfer.experiments.sweeps``.
 """
 
@@ -55,6 +56,7 @@ from transfer.experiments.sweeps import (
     parse_spec,
     prepare,
     report,
+    select,
     status,
 )
 
@@ -103,6 +105,14 @@ def build_parser() -> ArgumentParser:
         type=positive,
         default=None,
         help="runs at once on a local instance (default: cores)",
+    )
+    start.add_argument(
+        "--cells",
+        nargs="+",
+        default=None,
+        metavar="GLOB",
+        help="run only the cells whose names match one of these patterns (e.g. 'data-*'); "
+        "the others stay pending",
     )
     start.add_argument("--no-progress", action="store_true", help="no progress bar")
     for name, text in (
@@ -181,7 +191,8 @@ def main(args) -> int:
         folder = (args.out or Path("runs") / f"sweep-{name}").resolve()
         if folder.exists() and not folder.is_dir():
             raise UsageError(f"--out {folder}: a file, not a folder")
-        cells = prepare(folder, sweep)
+        select(sweep.cells(), args.cells)  # a pattern that matches nothing, before any folder
+        cells = select(prepare(folder, sweep), args.cells)
     except SweepError as error:
         raise UsageError(str(error)) from None
     print(f"sweep {folder}: {len(cells)} runs", file=sys.stderr)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
+import fnmatch
 import itertools
 import json
 import os
@@ -229,6 +230,18 @@ def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
         (folder / "cells").mkdir(parents=True, exist_ok=True)
         storage.atomic_write_json(path, document)
     return cells
+
+
+def select(cells: list[Cell], patterns: list[str] | None) -> list[Cell]:
+    """The cells whose names match one of the glob ``patterns`` (all for None), in their order;
+    ``SweepError`` for a pattern that matches none (a typo would otherwise run nothing)."""
+    if patterns is None:
+        return cells
+    for pattern in patterns:
+        if not any(fnmatch.fnmatchcase(c.name, pattern) for c in cells):
+            names = ", ".join(c.name for c in cells)
+            raise SweepError(f"--cells {pattern}: matches no cell (the cells: {names})")
+    return [c for c in cells if any(fnmatch.fnmatchcase(c.name, p) for p in patterns)]
 
 
 def load(folder: Path) -> tuple[Sweep, list[Cell]]:
