@@ -454,6 +454,8 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
         " | expert states on the reward's clamp |"
     )
     assert at[4:] == ["| 2 | 2 -2 | 2 1 | 0.2 0 |", "| 3 | 3 -3 | 3 2 | 0.3 0 |"]
+    bare = {"bc": [{"iteration": 1, "bc_loss": [0.5, 0.4]}]}  # a policy-only learner's records
+    assert markdown_at(bare, [1]) == "Learner `bc`: none of these logged."
     plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
     assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (tmp_path / "empty").mkdir()

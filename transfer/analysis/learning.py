@@ -197,6 +197,9 @@ def markdown_at(stages: dict[str, list[dict[str, Any]]], iterations: list[int]) 
     for stage, records in stages.items():
         panels = curves(records)
         titles = [title for title in AT_PANELS if title in panels]
+        if not titles:  # a learner without a reward logs none of them (BC)
+            lines += [f"Learner `{stage}`: none of these logged.", ""]
+            continue
         lines += [
             f"Learner `{stage}`, per seed:",
             "",
