@@ -191,8 +191,8 @@ def main(args) -> int:
         folder = (args.out or Path("runs") / f"sweep-{name}").resolve()
         if folder.exists() and not folder.is_dir():
             raise UsageError(f"--out {folder}: a file, not a folder")
-        select(sweep.cells(), args.cells)  # a pattern that matches nothing, before any folder
-        cells = select(prepare(folder, sweep), args.cells)
+        cells = select(sweep.cells(), args.cells)  # a bad pattern is refused before any folder
+        prepare(folder, sweep)
     except SweepError as error:
         raise UsageError(str(error)) from None
     print(f"sweep {folder}: {len(cells)} runs", file=sys.stderr)
