@@ -206,15 +206,10 @@ def markdown_at(stages: dict[str, list[dict[str, Any]]], iterations: list[int]) 
             "| iteration | " + " | ".join(titles) + " |",
             "|---|" + "---|" * len(titles),
         ]
-        logged = panels[titles[0]][0]
-        rows = sorted(
-            {int(logged[max(np.searchsorted(logged, k, "right") - 1, 0)]) for k in iterations}
-        )
-        for iteration in rows:
-            cells = []
-            for title in titles:
-                its, values = panels[title]
-                cells.append(" ".join(f"{v:.3g}" for v in values[its.tolist().index(iteration)]))
-            lines.append(f"| {iteration} | " + " | ".join(cells) + " |")
+        logged = panels[titles[0]][0]  # every panel has the same records' iterations
+        rows = sorted({max(int(np.searchsorted(logged, k, "right")) - 1, 0) for k in iterations})
+        for row in rows:
+            cells = [" ".join(f"{v:.3g}" for v in panels[title][1][row]) for title in titles]
+            lines.append(f"| {logged[row]} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines).rstrip()
