@@ -393,6 +393,30 @@ def test_status_shows_a_destination_sacs_step_of_its_total(tmp_path) -> None:
     assert last_return(cell) == "2_sac_learned_reward step 30000/150000: 180.0"
 
 
+def test_status_labels_the_learners_evaluated_agent_and_keeps_the_destination_once_it_started(
+    tmp_path,
+) -> None:
+    from transfer.experiments.sweeps import last_return
+
+    cell = tmp_path / "cell"
+    cell.mkdir()
+    schedule = {"irl_iterations": 100, "transfer_steps": 150_000}
+    (cell / "config.json").write_text(json.dumps({"schedule": schedule}))
+    evaluated = {
+        "event": "evaluation",
+        "stage": "1_ml_irl",
+        "iteration": 100,
+        "deterministic": [3.0],
+    }
+    (cell / "metrics.jsonl").write_text(json.dumps(evaluated))
+    assert last_return(cell) == "1_ml_irl iteration 100/100: agent 3.0"
+    destination = {"event": "evaluation", "stage": "3_sac", "step": 10_000, "deterministic": [5.0]}
+    learner = {"event": "learner", "method": "ml_irl", "iteration": 100, "agent_true_return": [1.0]}
+    lines = [json.dumps(r) for r in (evaluated, destination, learner)]
+    (cell / "metrics.jsonl").write_text("\n".join(lines))
+    assert last_return(cell) == "3_sac step 10000/150000: 5.0"
+
+
 def test_status_bounds_the_time_the_learner_stage_has_left_by_its_logged_sac_rate(tmp_path) -> None:
     from transfer.experiments.sweeps import last_return
 

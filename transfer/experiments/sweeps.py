@@ -401,22 +401,17 @@ def last_return(folder: Path) -> str:
     saved = storage.read_json(config) if config.exists() else {}
     schedule = saved.get("schedule", {}) if isinstance(saved, dict) else {}
     total = schedule.get("irl_iterations", "?")
-    last = ""
+    last, destination = "", False  # once a destination SAC evaluates, the learner is done
     for record in read_jsonl(metrics):
         if record.get("event") == "evaluation":
             mean = sum(record["deterministic"]) / len(record["deterministic"])
             if "iteration" in record:  # the learner's agent, evaluated in the learner's env
-                last = (
-                    f"{record.get('stage', '')} iteration {record['iteration']}/{total}: {mean:.1f}"
-                )
+                last = f"{record.get('stage', '')} iteration {record['iteration']}/{total}: agent {mean:.1f}"
             else:  # a destination SAC
                 steps = schedule.get("transfer_steps", "?")
                 last = f"{record.get('stage', '')} step {record['step']}/{steps}: {mean:.1f}"
-        elif (
-            record.get("event") == "learner"
-            and "agent_true_return" in record
-            and not last.startswith("2")
-        ):
+                destination = True
+        elif record.get("event") == "learner" and "agent_true_return" in record and not destination:
             returns = record["agent_true_return"]
             last = f"{record['method']} iteration {record['iteration']}/{total}: agent {sum(returns) / len(returns):.1f}"
             last += stage_eta(record, total, schedule.get("sac_steps"))
