@@ -121,7 +121,7 @@ def main() -> None:
         evaluate,
     )
     from transfer.learners import AIRL, BC, GAIL
-    from transfer.learners.base import LearnerConfig
+    from transfer.learners.config import LearnerConfig
     from transfer.rl.sac import SAC, SACConfig
 
     args.out.mkdir(parents=True, exist_ok=True)

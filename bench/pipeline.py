@@ -53,7 +53,7 @@ def filled_agent(members: int):
 
 def learned_reward(members: int):
     from rewards import nets
-    from transfer.learners.base import LearnerConfig
+    from transfer.learners.config import LearnerConfig
 
     cfg = LearnerConfig()
     spec = nets.RewardSpec(

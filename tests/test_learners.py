@@ -11,7 +11,8 @@ from rewards.nets import mlp
 from rewards.registry import Registry
 from transfer.common.rollouts import Demonstrations, collect
 from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL, IQLearn
-from transfer.learners.base import LearnerConfig, Samples
+from transfer.learners.base import Samples
+from transfer.learners.config import LearnerConfig
 from transfer.learners.gail import logistic_loss
 from transfer.rl.sac import SAC, SACConfig
 

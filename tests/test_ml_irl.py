@@ -9,7 +9,8 @@ import torch
 from rewards.registry import Registry
 from transfer.analysis.agreement import score, step_correlation
 from transfer.common.rollouts import Demonstrations, collect
-from transfer.learners.base import READOUTS, LearnerConfig
+from transfer.learners.base import READOUTS
+from transfer.learners.config import LearnerConfig
 from transfer.learners.ml_irl import MLIRL
 from transfer.rl.sac import SAC, SACConfig
 

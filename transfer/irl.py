@@ -42,7 +42,7 @@ from transfer.common.rollouts import HELD_OUT_SEED, Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS, env_shape
 from transfer.experiments.folders import load_demos
 from transfer.learners import METHODS, RewardLearner
-from transfer.learners.base import LearnerConfig
+from transfer.learners.config import LearnerConfig
 
 
 @dataclass
@@ -100,7 +100,7 @@ def build_parser() -> ArgumentParser:
     add_set_option(
         parser,
         "learner.sac_steps=500, learner.reward_inputs=state_action, learner.obs_indices=torso "
-        "(the learner's settings: transfer.learners.base.LearnerConfig)",
+        "(the learner's settings: transfer.learners.config.LearnerConfig)",
     )
     parser.add_argument("--threads", type=positive, default=1, help="torch threads")
     parser.add_argument(

@@ -19,7 +19,8 @@ from envs.ant import FEATURE_SETS, TORSO_INDICES
 from transfer.common.structs import from_dict
 from transfer.errors import ConfigError, TransferError
 from transfer.learners import METHODS
-from transfer.learners.base import READOUTS, LearnerConfig
+from transfer.learners.base import READOUTS
+from transfer.learners.config import LearnerConfig
 from transfer.rl.sac import SACConfig
 
 #: The environments whose observations have the ants' 111 named entries.

@@ -5,8 +5,9 @@ protocol of ``transfer.learners.base``, and those that learn a reward share ``Re
 """
 
 from transfer.learners.airl import AIRL
-from transfer.learners.base import Learner, LearnerConfig, RewardLearner
+from transfer.learners.base import Learner, RewardLearner
 from transfer.learners.bc import BC
+from transfer.learners.config import LearnerConfig
 from transfer.learners.f_irl import FIRL
 from transfer.learners.gail import GAIL
 from transfer.learners.iq_learn import IQLearn

@@ -43,9 +43,8 @@ that they are compared on the very same run (a paired comparison, at the cost of
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, ClassVar, Protocol
 
@@ -53,123 +52,27 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from rewards import nets, storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry, project_commit
 from transfer.analysis.agreement import step_correlation
 from transfer.common.rollouts import Demonstrations, collect
-from transfer.common.structs import from_dict
-from transfer.errors import ConfigError, check_settings
+from transfer.errors import ConfigError
+from transfer.learners.checkpoints import (
+    load_optimizer,
+    open_learner,
+    optimizer_tensors,
+    save_learner,
+)
+from transfer.learners.config import LearnerConfig
+from transfer.learners.population import BestSnapshot, PopulationNet
 from transfer.rl.buffers import Batch
 from transfer.rl.policy import Policy
-from transfer.rl.sac import SAC, SACConfig
+from transfer.rl.sac import SAC
 
 #: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
 EXPERT_STREAM, FRESH_STREAM = 1, 2
 #: What a learner can export (see the module docstring); ``last`` is the default.
 READOUTS = ("last", "average", "standardized", "closest", "oracle")
-#: Where a reward gradient's agent samples come from (``LearnerConfig.agent_samples``).
-AGENT_SAMPLES = ("replay", "fresh")
-#: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
-NET_SEED_STRIDE = 7919
-
-
-@dataclass
-class LearnerConfig:
-    """Settings of a learner around SAC; defaults follow ML-IRL's reference configuration."""
-
-    iterations: int = 500
-    """reward updates K"""
-    sac_steps: int = 2_500
-    """env steps (each with ``sac.updates_per_step`` SAC updates) per iteration and learner"""
-    agent_episodes: int = 5
-    """agent trajectories per reward gradient"""
-    agent_samples: str = "replay"
-    """where they come from: 'replay', the last ``agent_episodes`` episodes SAC collected;
-    'fresh', that many new episodes of the updated stochastic policy, kept out of the replay
-    buffer (the ML-IRL reference code draws 10)"""
-    expert_episodes: int = 1
-    """expert trajectories per reward gradient, sampled from the demonstrations"""
-    reward_inputs: str = "state"
-    """'state' for r(s), 'state_action' for r(s, a)"""
-    reward_hidden: tuple[int, ...] = (128, 128)
-    """hidden layers of the reward network (and of a method's extra networks)"""
-    reward_lr: float = 1e-4
-    """Adam step size of the reward (and of a method's extra networks)"""
-    reward_weight_decay: float = 1e-3
-    """L2 penalty of the reward's Adam"""
-    reward_clamp: float | None = 10.0
-    """reward outputs are clamped to [-clamp, clamp]"""
-    reward_grad_penalty: float = 0.0
-    """lambda of the gradient penalty lambda mean_s ||grad_s r(s)||^2 over each gradient's expert
-    and agent states, per member (0: none)"""
-    reward_level_penalty: float = 0.0
-    """mu of the level penalty mu (mean_s r(s))^2 over each gradient's expert and agent states,
-    per member (0: none): the one direction ML-IRL's loss leaves free"""
-    reward_input_norm: bool = False
-    """feed the reward (x - mean) / std of its entries over the expert's states (entries that the
-    expert holds constant are only shifted)"""
-    average_window: int = 10
-    """the ``average`` read-out: the mean of the reward's parameters over this many last
-    iterations (at most ``iterations``)"""
-    obs_indices: tuple[int, ...] | None = None
-    """observation entries the reward reads (None: all)"""
-    estimator_discount: float | None = None
-    """ML-IRL: None, the undiscounted estimator (the reference code); a gamma, the paper's eq. (7)"""
-    divergence: str = "fkl"
-    """f-IRL: the f-divergence between state marginals, 'fkl' (the paper's row), 'rkl' or 'js'"""
-    shaping_gamma: float = 0.99
-    """AIRL: gamma of the shaping term gamma h(s') - h(s)"""
-    chi2_alpha: float = 0.5
-    """IQ-Learn: alpha of the chi^2 regularizer 1/(4 alpha) E[(Q(s, a) - gamma V(s'))^2]"""
-    bc_steps: int = 100
-    """BC: Adam steps per iteration"""
-    bc_batch_size: int = 256
-    """BC: expert (s, a) pairs per step"""
-    sac: SACConfig = field(default_factory=lambda: SACConfig(learning_starts=500))
-    """the inner SAC (one random episode first, as in the ML-IRL reference)"""
-
-    def check(self, obs_dim: int | None = None, prefix: str = "learner.") -> None:
-        """Raise ``ConfigError`` for a setting out of its range (``obs_indices`` against
-        ``obs_dim`` when given), before anything is built."""
-        indices = self.obs_indices
-        check_settings(
-            prefix,
-            {
-                "iterations: at least 1": self.iterations < 1,
-                "sac_steps: at least 1": self.sac_steps < 1,
-                "agent_episodes: at least 1": self.agent_episodes < 1,
-                "agent_samples: 'replay' or 'fresh'": self.agent_samples not in AGENT_SAMPLES,
-                "expert_episodes: at least 1": self.expert_episodes < 1,
-                "reward_inputs: 'state' or 'state_action'": self.reward_inputs
-                not in ("state", "state_action"),
-                "reward_hidden: at least one layer, each of at least one unit": not self.reward_hidden
-                or min(self.reward_hidden) < 1,
-                "reward_lr: positive": not self.reward_lr > 0,
-                "reward_weight_decay: at least 0": not self.reward_weight_decay >= 0,
-                "reward_clamp: positive, or null for none": self.reward_clamp is not None
-                and not self.reward_clamp > 0,
-                "reward_grad_penalty: at least 0": not self.reward_grad_penalty >= 0,
-                "reward_level_penalty: at least 0": not self.reward_level_penalty >= 0,
-                "average_window: at least 1": self.average_window < 1,
-                "obs_indices: distinct entries of the observation": indices is not None
-                and (
-                    not indices
-                    or len(set(indices)) != len(indices)
-                    or min(indices) < 0
-                    or (obs_dim is not None and max(indices) >= obs_dim)
-                ),
-                "estimator_discount: in (0, 1], or null for none": self.estimator_discount
-                is not None
-                and not 0 < self.estimator_discount <= 1,
-                "shaping_gamma: in (0, 1]": not 0 < self.shaping_gamma <= 1,
-                "chi2_alpha: positive": not self.chi2_alpha > 0,
-                "bc_steps: at least 1": self.bc_steps < 1,
-                "bc_batch_size: at least 1": self.bc_batch_size < 1,
-            },
-            self,
-        )
-        self.sac.check(prefix + "sac.")
 
 
 @dataclass(frozen=True)
@@ -210,73 +113,6 @@ class Learner(Protocol):
     def policy(self, member: int = 0) -> Policy: ...
 
     def save(self, directory: Path, with_buffer: bool = True) -> None: ...
-
-
-class PopulationNet:
-    """N independent MLPs of one ``RewardSpec`` (one per member), parameters stacked on dim 0."""
-
-    def __init__(self, spec: RewardSpec, seeds: list[int], offset: int) -> None:
-        self.spec = spec
-        per_member = [
-            nets.init_parameters(spec, torch.Generator().manual_seed(s * NET_SEED_STRIDE + offset))
-            for s in seeds
-        ]
-        self.weights = [
-            torch.stack([m[0][i] for m in per_member]).requires_grad_(True)
-            for i in range(len(per_member[0][0]))
-        ]
-        self.biases = [
-            torch.stack([m[1][i] for m in per_member])[:, None].requires_grad_(True)
-            for i in range(len(per_member[0][1]))
-        ]
-
-    @property
-    def parameters(self) -> list[torch.Tensor]:
-        return [*self.weights, *self.biases]
-
-    def __call__(self, obs: torch.Tensor, actions: torch.Tensor | None = None) -> torch.Tensor:
-        """obs (N, ..., obs_dim) [, actions (N, ..., act_dim)] -> (N, ...)."""
-        n, shape = obs.shape[0], obs.shape[:-1]
-        flat_obs = obs.reshape(n, -1, obs.shape[-1])
-        flat_act = None if actions is None else actions.reshape(n, -1, actions.shape[-1])
-        return nets.forward(self.spec, self.weights, self.biases, flat_obs, flat_act).reshape(shape)
-
-    def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
-        return {f"{prefix}{i}": p for i, p in enumerate(self.parameters)}
-
-    def load_tensors(self, prefix: str, tensors: dict[str, torch.Tensor]) -> None:
-        with torch.no_grad():
-            for i, p in enumerate(self.parameters):
-                p.copy_(tensors[f"{prefix}{i}"])
-
-
-class BestSnapshot:
-    """Per member, a copy of some parameter tensors (each (N, ...)) as they were at the
-    iteration that scored highest so far by one measure (the true return, closeness to the
-    expert's states), with that score and iteration."""
-
-    def __init__(self, tensors: list[torch.Tensor]) -> None:
-        self.tensors = [t.detach().clone() for t in tensors]
-        self.score = torch.full((len(tensors[0]),), -math.inf)
-        self.iteration = [0] * len(tensors[0])
-
-    @torch.no_grad()
-    def offer(self, scores: torch.Tensor, tensors: list[torch.Tensor], iteration: int) -> None:
-        """Keep member i's ``tensors`` if ``scores[i]`` (N,) beats its best so far."""
-        for i in np.flatnonzero((scores > self.score).numpy()):
-            for snapshot, t in zip(self.tensors, tensors, strict=True):
-                snapshot[i] = t[i]
-            self.score[i], self.iteration[i] = scores[i], iteration
-
-    def state(self, prefix: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-        tensors = {f"{prefix}_{i}": t for i, t in enumerate(self.tensors)}
-        return tensors | {f"{prefix}_score": self.score}, {f"{prefix}_iteration": self.iteration}
-
-    def load_state(self, prefix: str, tensors: dict[str, torch.Tensor], meta: dict) -> None:
-        for i, snapshot in enumerate(self.tensors):
-            snapshot.copy_(tensors[f"{prefix}_{i}"])
-        self.score = tensors[f"{prefix}_score"].clone()
-        self.iteration = list(meta[f"{prefix}_iteration"])
 
 
 def state_distance(agent: torch.Tensor, expert: torch.Tensor, most: int = 1000) -> torch.Tensor:
@@ -749,63 +585,6 @@ class RewardLearner:
         if (current := project_commit()) != learner.project_commits[-1]:
             learner.project_commits.append(current)
         return learner
-
-
-def optimizer_tensors(prefix: str, optimizer: torch.optim.Adam) -> dict[str, torch.Tensor]:
-    """An Adam's state as named tensors (for a safetensors checkpoint)."""
-    return {
-        f"{prefix}_{key}_{k}": torch.as_tensor(v)
-        for key, state in optimizer.state_dict()["state"].items()
-        for k, v in state.items()
-    }
-
-
-def load_optimizer(
-    prefix: str, optimizer: torch.optim.Adam, tensors: dict[str, torch.Tensor]
-) -> None:
-    state = optimizer.state_dict()
-    params = [p for group in state["param_groups"] for p in group["params"]]
-    state["state"] = {
-        p: {k: tensors[f"{prefix}_{p}_{k}"] for k in ("step", "exp_avg", "exp_avg_sq")}
-        for p in params
-        if f"{prefix}_{p}_step" in tensors
-    }
-    optimizer.load_state_dict(state)
-
-
-def save_learner(
-    learner: Learner,
-    directory: Path,
-    tensors: dict[str, torch.Tensor],
-    meta: dict[str, Any],
-    with_buffer: bool,
-) -> None:
-    """A learner's checkpoint: its SAC in ``sac/``, ``learner.safetensors`` and ``learner.json``
-    (written last, with the method's name and the tensors' hash)."""
-    directory = Path(directory)
-    learner.agent.save(directory / "sac", with_buffer=with_buffer)
-    meta = {
-        "method": learner.method,
-        **meta,
-        "tensors_sha256": storage.save_tensors(directory / "learner.safetensors", tensors),
-    }
-    storage.atomic_write_json(directory / "learner.json", meta)
-
-
-def open_learner(
-    cls: type, directory: Path, demos: Demonstrations
-) -> tuple[Any, dict[str, Any], dict[str, torch.Tensor]]:
-    """A fresh ``cls`` learner around the checkpoint's SAC, with the checkpoint's meta and tensors
-    for the caller to restore the rest from; ``ValueError`` for another method's checkpoint."""
-    directory = Path(directory)
-    meta = storage.read_json(directory / "learner.json")
-    if meta["method"] != cls.method:
-        raise ValueError(f"{directory}: a checkpoint of {meta['method']}, not of {cls.method}")
-    tensors, _ = storage.load_tensors(directory / "learner.safetensors", meta["tensors_sha256"])
-    agent = SAC.load(directory / "sac")
-    learner = cls(agent.env_id, demos, agent.seeds, from_dict(LearnerConfig, meta["config"]))
-    learner.agent = agent
-    return learner, meta, tensors
 
 
 def run_iterations(

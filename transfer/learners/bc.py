@@ -21,15 +21,14 @@ import torch
 
 from rewards.nets import mlp
 from transfer.common.rollouts import Demonstrations
-from transfer.learners.base import (
-    EXPERT_STREAM,
-    LearnerConfig,
+from transfer.learners.base import EXPERT_STREAM, run_iterations
+from transfer.learners.checkpoints import (
     load_optimizer,
     open_learner,
     optimizer_tensors,
-    run_iterations,
     save_learner,
 )
+from transfer.learners.config import LearnerConfig
 from transfer.rl.policy import Policy, log_prob
 from transfer.rl.sac import SAC
 

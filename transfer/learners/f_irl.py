@@ -21,7 +21,8 @@ import torch
 from torch.nn.functional import softplus
 
 from transfer.errors import ConfigError
-from transfer.learners.base import LearnerConfig, RewardLearner, Samples
+from transfer.learners.base import RewardLearner, Samples
+from transfer.learners.config import LearnerConfig
 from transfer.learners.gail import logistic_loss
 
 #: u(log ratio) of each divergence; the forward KL's exp is capped at e^10.
