@@ -557,8 +557,8 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
 
 
 def test_the_ground_truth_is_reused_only_for_the_same_destination_seeds_sac_and_schedule() -> None:
+    from transfer.experiments.baselines import baseline_key
     from transfer.experiments.config import default_config
-    from transfer.experiments.stages import baseline_key
 
     base = default_config("reward_transfer", "smoke", seeds=[0, 1])
     key = baseline_key(base, "disabled_ant")
@@ -585,8 +585,8 @@ def test_the_ground_truth_is_reused_only_for_the_same_destination_seeds_sac_and_
 def test_a_baseline_for_more_seeds_serves_a_run_of_some_of_them_and_no_other_setting(
     tmp_path,
 ) -> None:
+    from transfer.experiments.baselines import baseline_from_superset, baseline_inputs, baseline_key
     from transfer.experiments.config import default_config
-    from transfer.experiments.stages import baseline_from_superset, baseline_inputs, baseline_key
 
     big = default_config("data_transfer", "smoke", seeds=[0, 1, 2])
     cached = tmp_path / "baselines" / baseline_key(big, "disabled_ant")

@@ -15,11 +15,11 @@ from __future__ import annotations
 import sys
 
 from transfer.cli import ArgumentParser, run
+from transfer.experiments.baselines import ground_truth
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
 from transfer.experiments.stages import (
-    ground_truth,
     learner_stage,
     load_rewards,
     train_and_evaluate,

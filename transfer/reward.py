@@ -25,11 +25,11 @@ import sys
 
 import envs
 from transfer.cli import ArgumentParser, run
+from transfer.experiments.baselines import ground_truth
 from transfer.experiments.cli import add_common_arguments, resolve
 from transfer.experiments.folders import Run, load_demos
 from transfer.experiments.report import write_report
 from transfer.experiments.stages import (
-    ground_truth,
     keep_rewards,
     learner_stage,
     load_rewards,

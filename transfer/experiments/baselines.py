@@ -1,0 +1,129 @@
+"""The ground-truth baseline (SAC on the true reward in the destination), cached and shared.
+
+It is deterministic given the destination, seeds, the destination SAC's settings, the schedule
+and the thread count, so the runs of one parent folder share it (``baselines/KEY/``, KEY a hash
+of ``baseline_inputs``), and a run of some seeds slices a cached baseline of more seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import envs
+from rewards import storage
+from transfer import __version__
+from transfer.experiments.config import PipelineConfig
+from transfer.experiments.folders import Run
+from transfer.experiments.stages import train_and_evaluate
+
+
+def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
+    """What the ground-truth baseline depends on: the destination, seeds, the destination
+    SAC's settings, threads, the steps and evaluations of the schedule, the project's version;
+    nothing the learner does."""
+    schedule = cfg.schedule
+    return {
+        "env": envs.resolve_env_id(env),
+        "seeds": cfg.seeds,
+        "sac": asdict(cfg.sac),
+        "threads": cfg.threads,
+        "steps": schedule.transfer_steps,
+        "eval_every": schedule.eval_every,
+        "eval_episodes": schedule.eval_episodes,
+        "curve_episodes": schedule.curve_episodes,
+        "version": __version__,
+    }
+
+
+def baseline_key(cfg: PipelineConfig, env: str) -> str:
+    """``baseline_inputs``, hashed: the folder name of a reusable baseline."""
+    inputs = json.dumps(baseline_inputs(cfg, env), sort_keys=True)
+    return hashlib.sha256(inputs.encode()).hexdigest()[:16]
+
+
+def publish_policies(files: list[Path], target: Path) -> None:
+    """Copy policy ``files`` into the folder ``target`` with one rename, so that a run reusing
+    a baseline never reads half-copied files; if another run got there first (with the same,
+    deterministic policies), keep its copy."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=".policies-"))
+    for file in files:
+        shutil.copy2(file, staging / file.name)
+    try:
+        os.rename(staging, target)
+    except OSError:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
+    """Make the baseline ``folder`` (for ``inputs``) from a cached one of the same settings for
+    more seeds, if one is there: its members' curves and policies, sliced. A population member
+    trains as it would beside any other seeds, bit for bit, and as it would alone up to float
+    rounding (the batched products' shapes), so a six-seed baseline serves a run of three of
+    its seeds, and the rows of both share one ground truth. Returns whether it made one."""
+    inputs = json.loads(json.dumps(inputs))  # as a cache stores them (lists, not tuples)
+    wanted = {key: value for key, value in inputs.items() if key != "seeds"}
+    for done in sorted(folder.parent.glob("*/done.json")):
+        cached = storage.read_json(done)
+        key = cached.get("key", {})
+        seeds = key.get("seeds", [])
+        same = {k: v for k, v in key.items() if k != "seeds"} == wanted
+        if not same or not set(inputs["seeds"]) <= set(seeds):
+            continue
+        rows = [seeds.index(seed) for seed in inputs["seeds"]]
+
+        def pick(entry: dict[str, Any], rows: list[int] = rows) -> dict[str, Any]:
+            return {k: [v[i] for i in rows] if isinstance(v, list) else v for k, v in entry.items()}
+
+        if (done.parent / "policies").is_dir():
+            files = [
+                file
+                for seed in inputs["seeds"]
+                for file in (done.parent / "policies").glob(f"seed-{seed}.*")
+            ]
+            publish_policies(files, folder / "policies")
+        storage.atomic_write_json(
+            folder / "done.json",
+            {
+                "curve": [pick(entry) for entry in cached["curve"]],
+                "final": pick(cached["final"]),
+                "key": inputs,
+                "sliced_from": done.parent.name,
+            },
+        )
+        return True
+    return False
+
+
+def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
+    """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
+    SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
+    same parent folder (``baselines/KEY/``: its curve and final policies), or the part of a
+    baseline for more seeds (``baseline_from_superset``), instead of computing it again."""
+    cache = run.dir.parent / "baselines" / baseline_key(run.config, env) / "done.json"
+    if run.done(stage) is None and not cache.exists():
+        baseline_from_superset(cache.parent, baseline_inputs(run.config, env))
+    if run.done(stage) is None and cache.exists():
+        run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
+        return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
+    result = train_and_evaluate(run, stage, env, rewards=None)
+    policies = run.stage_dir(stage) / "policies"
+    if not cache.exists() and policies.is_dir() and not (cache.parent / "policies").exists():
+        publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
+    if not cache.exists():
+        storage.atomic_write_json(
+            cache,
+            {
+                "curve": result["curve"],
+                "final": result["final"],
+                "key": baseline_inputs(run.config, env),
+            },
+        )
+    return result
