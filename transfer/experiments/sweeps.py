@@ -389,7 +389,7 @@ def cell_state(folder: Path) -> str:
 
 
 def last_return(folder: Path) -> str:
-    """The last true return the cell's run logged: an evaluation, else ML-IRL's agent."""
+    """The last true return the cell's run logged: an evaluation, else the learner's agent."""
     metrics = folder / "metrics.jsonl"
     if (folder / "results.json").exists():
         results = storage.read_json(folder / "results.json")

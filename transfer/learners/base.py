@@ -17,9 +17,10 @@ Each iteration k, for every member (seed) of the population at once:
                     spares SAC's critic the chase of a moving level (it changes no ranking).
 
 A method is its loss (and, for the adversarial ones, the reward SAC trains on and the extra
-networks its loss needs); everything else lives here: the population of reward networks
-r_theta(s) (or r_theta(s, a)), the optional input normalization, the read-outs, checkpoints and
-the registry.
+networks its loss needs); everything else is shared: the population of reward networks
+r_theta(s) (or r_theta(s, a); ``population.py``), the optional input normalization, the
+read-outs and the registry (here), the settings (``config.py``) and checkpoints
+(``checkpoints.py``).
 
 Read-outs (``READOUTS``): one training run keeps every candidate reward a user might export, so
 that they are compared on the very same run (a paired comparison, at the cost of one run):
