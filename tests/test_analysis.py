@@ -265,8 +265,8 @@ def test_budget_comparison_pairs_a_settings_quick_and_paper_ratios_seed_by_seed(
     assert result.returncode == 0 and "0.50->0.60" in result.stdout, result.stderr
 
 
-def test_defaults_comparison_pairs_each_change_with_the_defaults_run_seed_by_seed(tmp_path) -> None:
-    from transfer.analysis.table import defaults_comparison
+def test_versus_comparison_pairs_each_setting_with_the_base_run_seed_by_seed(tmp_path) -> None:
+    from transfer.analysis.table import versus_comparison
 
     truth = [400.0, 400.0, 400.0, 400.0]
     defaults = fake_run(
@@ -289,7 +289,7 @@ def test_defaults_comparison_pairs_each_change_with_the_defaults_run_seed_by_see
         obs_indices=None,
     )
     rows = [r for folder in (defaults, changed, elsewhere) for r in run_rows(folder)]
-    table = defaults_comparison(rows).splitlines()
+    table = versus_comparison(rows).splitlines()
     assert len(table) == 3  # header, rule, one pair
     cells = [c.strip() for c in table[2].split("|")]
     assert cells[1:5] == [
@@ -301,14 +301,24 @@ def test_defaults_comparison_pairs_each_change_with_the_defaults_run_seed_by_see
     assert cells[5] == "0,1,2" and cells[6] == "0.50" and cells[7] == "0.67"
     assert cells[8] == "0.25->0.50 0.50->0.50 0.75->1.00"
     assert cells[9] == "+0.17 [+0.00, +0.25]" and cells[10] == "+0.87"  # tied ranks
-    assert "No changed setting" in defaults_comparison(run_rows(defaults))
-    result = subprocess.run(
-        [sys.executable, "-m", "transfer.table", str(defaults), str(changed), "--versus-defaults"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
+    assert "No other setting" in versus_comparison(run_rows(defaults))
+    # the other way round: the defaults against the changed setting, the differences negated
+    flipped = [
+        c.strip()
+        for c in versus_comparison(rows, "learner.obs_indices=all").split("\n")[2].split("|")
+    ]
+    assert flipped[3] == "`defaults`" and flipped[8] == "0.50->0.25 0.50->0.50 1.00->0.75"
+    assert flipped[9] == "-0.17 [-0.25, +0.00]"
+
+    def table_command(*versus: str) -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "transfer.table", str(defaults), str(changed), *versus]
+        return subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
+
+    result = table_command("--versus", "defaults")
     assert result.returncode == 0 and "0.25->0.50 0.50->0.50" in result.stdout, result.stderr
+    result = table_command("--versus", "learner.obs_indices=none")  # no run of that setting
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "learner.obs_indices=all" in result.stderr  # the settings it could have named
 
 
 def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:

@@ -8,9 +8,11 @@ and ``--json`` writes the rows as JSON. This is how the README's tables are made
 
 ``--budgets`` adds how well the ``quick`` budget predicts the ``paper`` one: for every setting run
 at both, on the seeds they share, the per-seed ratios side by side, their mean difference with a
-bootstrap interval, and the rank correlation over seeds. ``--versus-defaults`` pairs every
-changed setting with the defaults' run of the same experiment, budget and read-out the same
-way: an ablation table of per-seed effects with the interval of the mean effect.
+bootstrap interval, and the rank correlation over seeds. ``--versus defaults`` pairs every
+changed setting with the defaults' run of the same experiment, budget and read-out the same way
+(an ablation table of per-seed effects with the interval of the mean effect); ``--versus
+CHANGES`` pairs every other setting with the run of that one instead, as the table's "changes"
+column prints it (e.g. a regularizer against the run without it).
 
 ``--learning PNG`` plots each run's learner iterations, a row of panels per run and a line per
 seed (``transfer.analysis.learning``: the agent's true return, the learned reward's per-step
@@ -30,10 +32,10 @@ from transfer.analysis.learning import LearningError, learner_records, markdown_
 from transfer.analysis.table import (
     TableError,
     budget_comparison,
-    defaults_comparison,
     group,
     markdown,
     run_rows,
+    versus_comparison,
 )
 from transfer.cli import ArgumentParser, UsageError, check_output_file, run
 
@@ -56,10 +58,12 @@ def build_parser() -> ArgumentParser:
         help="also compare each setting's quick and paper budgets on the seeds they share",
     )
     parser.add_argument(
-        "--versus-defaults",
-        action="store_true",
-        help="also compare each changed setting with the defaults' run of the same experiment, "
-        "budget and read-out, seed by seed (an ablation table)",
+        "--versus",
+        default=None,
+        metavar="CHANGES",
+        help="also compare each setting with the run of CHANGES ('defaults', or a 'changes' cell "
+        "of the table, e.g. 'learner.reward_clamp=null') of the same experiment, budget and "
+        "read-out, seed by seed (an ablation table)",
     )
     parser.add_argument(
         "--learning",
@@ -115,9 +119,14 @@ def main(args) -> int:
         text += "\n\nHow well the `quick` budget predicts the `paper` one:\n\n" + budget_comparison(
             rows
         )
-    if args.versus_defaults:
-        text += "\n\nEach change against the defaults, on the seeds both ran:\n\n"
-        text += defaults_comparison(rows)
+    if args.versus:
+        if not any(row.changes == args.versus for row in rows):
+            raise UsageError(
+                f"--versus {args.versus!r}: no run of that setting among the runs given "
+                f"(their settings: {', '.join(sorted({row.changes for row in rows}))})"
+            )
+        text += f"\n\nEach setting against `{args.versus}`, on the seeds both ran:\n\n"
+        text += versus_comparison(rows, args.versus)
     if at:
         text += "\n\nThe learners at iterations " + ", ".join(map(str, args.learning_at))
         text += " (`--learning-at`):\n\n" + "\n\n".join(at)

@@ -286,16 +286,17 @@ def budget_comparison(rows: list[Row], cheap: str = "quick", expensive: str = "p
     )
 
 
-def defaults_comparison(rows: list[Row]) -> str:
-    """Every changed setting against the defaults of the same experiment, budget and read-out,
-    on the seeds both ran: what the change does seed by seed, with the interval of its mean
-    effect (a paired comparison: each seed's two runs share their ground truth and expert
-    trajectory); a markdown table (no pairs: a sentence)."""
+def versus_comparison(rows: list[Row], base: str = "defaults") -> str:
+    """Every other setting against the run whose changes are ``base`` ('defaults': today's
+    defaults; or a changes string as the table prints it, e.g. ``learner.reward_clamp=null``),
+    of the same experiment, budget and read-out, on the seeds both ran: what the difference does
+    seed by seed, with the interval of its mean effect (a paired comparison: each seed's two runs
+    share their ground truth and expert trajectory); a markdown table (no pairs: a sentence)."""
     pairs = [
         (a, b)
         for b in rows
         for a in rows
-        if a.changes == "defaults" != b.changes
+        if a.changes == base != b.changes
         and (a.kind, a.budget, a.readout) == (b.kind, b.budget, b.readout)
     ]
     columns = [
@@ -303,10 +304,13 @@ def defaults_comparison(rows: list[Row]) -> str:
     ]
     lines = _paired_lines(pairs, columns)
     if not lines:
-        return "No changed setting shares seeds with a run of the defaults (same experiment, budget and read-out)."
+        return (
+            f"No other setting shares seeds with a run of `{base}` "
+            "(same experiment, budget and read-out)."
+        )
     return "\n".join(
         [
-            "| kind | budget | change | read-out | seeds | defaults | changed | per-seed defaults -> changed | mean difference, 95% CI | Spearman over seeds |",
+            f"| kind | budget | setting | read-out | seeds | `{base}` | setting | per-seed `{base}` -> setting | mean difference, 95% CI | Spearman over seeds |",
             "|---|---|---|---|---|---|---|---|---|---|",
             *lines,
         ]

@@ -446,7 +446,7 @@ def status(folder: Path) -> str:
 def report(folder: Path) -> str:
     """report.md (one table per experiment, a row per setting, seeds merged; where the defaults
     ran, each change against them seed by seed) and report.png."""
-    from transfer.analysis.table import defaults_comparison, group, markdown, run_rows
+    from transfer.analysis.table import group, markdown, run_rows, versus_comparison
 
     sweep, cells = load(folder)
     finished = [c for c in cells if (folder / "cells" / c.name / "results.json").exists()]
@@ -482,7 +482,7 @@ def report(folder: Path) -> str:
             lines += [
                 "Each change against the defaults, on the seeds both ran (paired per seed):",
                 "",
-                defaults_comparison(rows),
+                versus_comparison(rows),
                 "",
             ]
     (folder / "report.md").write_text("\n".join(lines))
