@@ -404,6 +404,32 @@ def test_read_out_settings_are_not_changes_to_what_a_run_learns() -> None:
     assert changes(dataclasses.asdict(config)) == "learner.reward_lr=0.0003"
 
 
+def test_each_method_is_named_and_compared_with_its_own_defaults() -> None:
+    from transfer.analysis.table import changes
+
+    gail = default_config("data_transfer", "quick", method="gail")
+    assert changes(dataclasses.asdict(gail)) == 'method="gail"'  # not ML-IRL's regularizers
+    gail.learner.reward_grad_penalty = 100.0
+    assert changes(dataclasses.asdict(gail)) == 'method="gail" learner.reward_grad_penalty=100.0'
+    ml_irl = default_config("data_transfer", "quick")
+    ml_irl.learner.reward_clamp, ml_irl.learner.reward_grad_penalty = 10.0, 0.0  # the old default
+    assert changes(dataclasses.asdict(ml_irl)) == (
+        "learner.reward_clamp=10.0 learner.reward_grad_penalty=0.0"
+    )
+
+
+def test_a_setting_newer_than_the_run_counts_as_its_field_default() -> None:
+    from transfer.analysis.table import changes
+
+    old = dataclasses.asdict(default_config("reward_transfer", "quick"))
+    old["learner"]["reward_clamp"] = 10.0
+    del old["learner"]["reward_grad_penalty"]  # saved before the option existed: it ran without
+    assert changes(old) == "learner.reward_clamp=10.0 learner.reward_grad_penalty=0.0"
+    del old["learner"]["reward_clamp"]  # likewise: the field default 10, not the ants' none
+    old["learner"]["reward_grad_penalty"] = 100.0
+    assert changes(old) == "learner.reward_clamp=10.0"
+
+
 def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -> None:
     import gzip
 

@@ -648,6 +648,21 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     assert (saved.learner.iterations, saved.schedule.irl_iterations) == (7, 7)
 
 
+def test_ml_irl_on_the_ants_defaults_to_a_gradient_penalty_and_no_output_clamp(tmp_path) -> None:
+    from transfer import reward
+    from transfer.experiments.cli import resolve
+    from transfer.experiments.config import default_config
+
+    args = reward.build_parser().parse_args(["--out", str(tmp_path / "run")])
+    config, _ = resolve(args, "reward_transfer")  # the main command, no flag
+    assert (config.learner.reward_clamp, config.learner.reward_grad_penalty) == (None, 100.0)
+    # the other methods keep their learner's defaults, and so does ML-IRL on other envs
+    gail = default_config("data_transfer", "quick", method="gail")
+    pendulum = default_config("reward_transfer", "quick", src="Pendulum-v1", dst="Pendulum-v1")
+    for config in (gail, pendulum):
+        assert (config.learner.reward_clamp, config.learner.reward_grad_penalty) == (10.0, 0.0)
+
+
 def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
     tmp_path, registry_env
 ) -> None:

@@ -231,6 +231,13 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
         # The reward reads the root body's state: on the tuning seeds it transfers far better
         # than one of all 111 entries, which pays for the healthy legs' motion (README, Table 2).
         config.learner.obs_indices = TORSO_INDICES
+        if config.method == "ml_irl":
+            # ML-IRL's loss is linear in r, so where the expert is out of the agent's reach
+            # (data transfer) the reward sharpens without bound: a clamp it reaches flattens it
+            # on the expert's states and the agents collapse; a gradient penalty bounds it
+            # instead (tuning seeds 0-5, paper budget: README, Table 2).
+            config.learner.reward_clamp = None
+            config.learner.reward_grad_penalty = 100.0
     if budget == "smoke":
         config.learner.agent_episodes = 1
         if config.method == "f_irl":  # its gradient is a covariance over trajectories
