@@ -106,7 +106,7 @@ def changes(config: dict[str, Any]) -> str:
     # option), not as today's default for its envs
     ours = {**{k: v for k, v in _field_defaults().items() if k in default}, **ours}
     # each method against its own defaults, and named when it is not the default one
-    method = config.get("method", "ml_irl")
+    method = config.get("method", PipelineConfig.method)
     differ = [] if method == PipelineConfig.method else [f"method={encode(method)}"]
     for key, value in sorted(ours.items()):
         if key.split(".")[0] in NOT_SETTINGS or key in NOT_LEARNING or key not in default:
