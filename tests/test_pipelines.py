@@ -625,6 +625,43 @@ def test_a_baseline_for_more_seeds_serves_a_run_of_some_of_them_and_no_other_set
     assert not baseline_from_superset(folder, baseline_inputs(wider, "disabled_ant"))
 
 
+def test_a_run_reaching_a_baseline_another_run_is_computing_waits_and_reuses_it(
+    tmp_path, monkeypatch
+) -> None:
+    import fcntl
+    import threading
+
+    from transfer.experiments import baselines
+    from transfer.experiments.config import default_config
+    from transfer.experiments.folders import Run
+
+    def computed_again(*args, **kwargs):
+        raise AssertionError("the baseline was computed a second time")
+
+    monkeypatch.setattr(baselines, "train_and_evaluate", computed_again)
+    config = default_config("data_transfer", "smoke", seeds=[0])
+    run = Run(config, tmp_path / "run", progress=False, prog="test")
+    cache = tmp_path / "baselines" / baselines.baseline_key(config, "disabled_ant")
+    cache.parent.mkdir(parents=True)
+    result: dict = {}
+    with open(cache.with_suffix(".lock"), "w") as other_run:  # another run is computing it
+        fcntl.flock(other_run, fcntl.LOCK_EX)
+        waiting = threading.Thread(
+            target=lambda: result.update(
+                baselines.ground_truth(run, "2_sac_true_reward", "disabled_ant")
+            )
+        )
+        waiting.start()
+        time.sleep(0.5)
+        assert waiting.is_alive() and not result  # it waits instead of computing its own
+        final = {"step": 10, "deterministic": [3.0], "stochastic": [2.0]}
+        cache.mkdir()
+        (cache / "done.json").write_text(json.dumps({"curve": [final], "final": final, "key": {}}))
+    waiting.join(timeout=30)
+    assert result["final"] == final and result["reused_from"] == str(cache)
+    assert run.done("2_sac_true_reward")["final"] == final
+
+
 def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve

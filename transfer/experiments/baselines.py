@@ -2,16 +2,20 @@
 
 It is deterministic given the destination, seeds, the destination SAC's settings, the schedule
 and the thread count, so the runs of one parent folder share it (``baselines/KEY/``, KEY a hash
-of ``baseline_inputs``), and a run of some seeds slices a cached baseline of more seeds.
+of ``baseline_inputs``), and a run of some seeds slices a cached baseline of more seeds. Runs that reach the same baseline
+at once take turns on ``baselines/KEY.lock``: the first computes it, the others wait and reuse it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -102,22 +106,39 @@ def baseline_from_superset(folder: Path, inputs: dict[str, Any]) -> bool:
     return False
 
 
+@contextlib.contextmanager
+def computing(lock: Path, run: Run, stage: str) -> Iterator[None]:
+    """Hold the baseline's ``lock`` (an exclusive ``flock``, released if the process dies),
+    saying so when another run holds it and this one waits."""
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            run.say(f"{stage}: waiting for the run computing the ground-truth baseline {lock.stem}")
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+
+
 def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     """The baseline: SAC on the true reward. It is deterministic given the destination, seeds,
     SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
     same parent folder (``baselines/KEY/``: its curve and final policies), or the part of a
-    baseline for more seeds (``baseline_from_superset``), instead of computing it again."""
+    baseline for more seeds (``baseline_from_superset``), instead of computing it again; a run
+    that finds another computing it waits for that result."""
     cache = run.dir.parent / "baselines" / baseline_key(run.config, env) / "done.json"
-    if run.done(stage) is None and not cache.exists():
-        baseline_from_superset(cache.parent, baseline_inputs(run.config, env))
-    if run.done(stage) is None and cache.exists():
-        run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
-        return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
-    result = train_and_evaluate(run, stage, env, rewards=None)
-    policies = run.stage_dir(stage) / "policies"
-    if not cache.exists() and policies.is_dir() and not (cache.parent / "policies").exists():
-        publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
-    if not cache.exists():
+    if run.done(stage) is not None:
+        return train_and_evaluate(run, stage, env, rewards=None)  # says it is done
+    with computing(cache.parent.with_suffix(".lock"), run, stage):
+        if not cache.exists():
+            baseline_from_superset(cache.parent, baseline_inputs(run.config, env))
+        if cache.exists():
+            run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
+            return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
+        result = train_and_evaluate(run, stage, env, rewards=None)
+        policies = run.stage_dir(stage) / "policies"
+        if policies.is_dir() and not (cache.parent / "policies").exists():
+            publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
         storage.atomic_write_json(
             cache,
             {
@@ -126,4 +147,4 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
                 "key": baseline_inputs(run.config, env),
             },
         )
-    return result
+        return result
