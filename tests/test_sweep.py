@@ -353,6 +353,36 @@ def test_cells_option_keeps_the_matching_cells_in_the_sweeps_order() -> None:
         select(cells, ["data-*", "data-c-*"])
 
 
+def test_a_cell_another_driver_holds_is_skipped_and_not_reported_failed(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    import fcntl
+
+    from transfer import sweep as command
+    from transfer.experiments import sweeps
+
+    cell = tmp_path / "cells" / "reward-seed0"
+    cell.mkdir(parents=True)
+    with open(f"{cell}.lock", "w") as other_driver:
+        fcntl.flock(other_driver, fcntl.LOCK_EX)
+        code = sweeps.run_cell(str(cell), [sys.executable, "-m", "transfer.reward", "--bogus"])
+    assert code == sweeps.CELL_BUSY
+    assert not Path(f"{cell}.log").exists() and not Path(f"{cell}.failed").exists()  # not run
+
+    monkeypatch.setattr(
+        command,
+        "execute",
+        lambda folder, sweep, cells, *rest: {c.name: sweeps.CELL_BUSY for c in cells},
+    )
+    args = command.build_parser().parse_args(
+        ["run", "--budget", "smoke", "--seeds", "0", "--out", str(tmp_path / "sweep")]
+    )
+    assert command.main(args) == 0
+    err = capsys.readouterr().err
+    assert "1 run(s) skipped, another driver is running them: reward-defaults-seed0" in err
+    assert "failed" not in err
+
+
 def test_grid_values_split_at_the_commas_outside_brackets() -> None:
     from transfer.sweep import split_values
 

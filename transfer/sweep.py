@@ -36,7 +36,9 @@ seed would alone, up to float rounding in the batched reward.
 Cells run as Ray tasks of one CPU each: on a local Ray instance by default (as many at once as
 the machine has cores, or ``--parallel``), or on a cluster with ``--address``. Running the same
 sweep again skips finished cells and resumes the others from their last checkpoint; ``--cells
-'data-*'`` runs only the cells of those names now (the quicker ones first, say). The cells,
+'data-*'`` runs only the cells of those names now (the quicker ones first, say). Two drivers can
+share one sweep folder (a second one with ``--cells`` on other cores, say): a cell running under
+one is skipped by the other. The cells,
 their folders and their execution: ``transfer.experiments.sweeps``.
 """
 
@@ -50,6 +52,7 @@ from typing import Any
 
 from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.experiments.sweeps import (
+    CELL_BUSY,
     EXPERIMENTS,
     SweepError,
     execute,
@@ -197,8 +200,14 @@ def main(args) -> int:
         raise UsageError(str(error)) from None
     print(f"sweep {folder}: {len(cells)} runs", file=sys.stderr)
     codes = execute(folder, sweep, cells, args.address, args.parallel, not args.no_progress)
-    failed = [n for n, code in codes.items() if code]
+    failed = [n for n, code in codes.items() if code not in (0, CELL_BUSY)]
+    busy = [n for n, code in codes.items() if code == CELL_BUSY]
     print(report(folder))
+    if busy:
+        print(
+            f"{len(busy)} run(s) skipped, another driver is running them: {', '.join(busy)}",
+            file=sys.stderr,
+        )
     if failed:
         print(
             f"{len(failed)} run(s) failed: {', '.join(failed)} (logs: {folder / 'cells'}/NAME.log)",

@@ -32,6 +32,7 @@ from transfer.common.metrics import read_jsonl
 from transfer.errors import TransferError
 
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
+CELL_BUSY = 75  # EX_TEMPFAIL: another driver's worker holds the cell's lock and is running it
 SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
 
 
@@ -265,13 +266,14 @@ def _die_with_parent() -> None:
 
 def run_cell(folder: str, command: list[str]) -> int:
     """Run (or resume) one cell's pipeline command; its exit code, 0 at once when finished.
-    Executed by a Ray worker; a lock on ``NAME.lock`` keeps two workers off one cell."""
+    Executed by a Ray worker; a lock on ``NAME.lock`` keeps two workers off one cell, so that
+    two drivers can share a sweep: a worker finding the cell locked returns ``CELL_BUSY``."""
     folder_path = Path(folder)
     with open(f"{folder}.lock", "w") as lock:
         try:
             fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            return 75  # another worker holds it: EX_TEMPFAIL
+            return CELL_BUSY
         if (folder_path / "results.json").exists():
             return 0
         if (folder_path / "config.json").exists():
@@ -366,7 +368,7 @@ def execute(
                 cell = pending.pop(done)
                 codes[cell.name] = ray.get(done)
                 bar.update(1)
-                bar.set_postfix(failed=sum(1 for v in codes.values() if v))
+                bar.set_postfix(failed=sum(1 for v in codes.values() if v not in (0, CELL_BUSY)))
         return codes
     finally:
         ray.shutdown()
