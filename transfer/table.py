@@ -62,7 +62,7 @@ def build_parser() -> ArgumentParser:
         default=None,
         metavar="CHANGES",
         help="also compare each setting with the run of CHANGES ('defaults', or a 'changes' cell "
-        "of the table, e.g. 'learner.reward_clamp=null') of the same experiment, budget and "
+        "of the table, e.g. 'learner.reward_grad_penalty=0.0') of the same experiment, budget and "
         "read-out, seed by seed (an ablation table)",
     )
     parser.add_argument(

@@ -307,7 +307,7 @@ def budget_comparison(rows: list[Row], cheap: str = "quick", expensive: str = "p
 
 def versus_comparison(rows: list[Row], base: str = "defaults") -> str:
     """Every other setting against the run whose changes are ``base`` ('defaults': today's
-    defaults; or a changes string as the table prints it, e.g. ``learner.reward_clamp=null``),
+    defaults; or a changes string as the table prints it, e.g. ``learner.reward_grad_penalty=0.0``),
     of the same experiment, budget and read-out, on the seeds both ran: what the difference does
     seed by seed, with the interval of its mean effect (a paired comparison: each seed's two runs
     share their ground truth and expert trajectory); a markdown table (no pairs: a sentence)."""
