@@ -791,12 +791,12 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.agreement", str(tmp_path / "exists")), "not a transfer run folder"),
         (("transfer.agreement", str(unfinished)), "no policies to score"),
         (
-            ("transfer.reward", "--set", "method=nope", "--out", str(tmp_path / "m")),
-            "one of ml_irl",
+            ("transfer.reward", "--method", "nope", "--out", str(tmp_path / "m")),
+            "invalid choice: 'nope'",
         ),
         (
-            ("transfer.reward", "--set", "method=bc", "--out", str(tmp_path / "m")),
-            "learns no reward",
+            ("transfer.reward", "--method", "bc", "--out", str(tmp_path / "m")),
+            "invalid choice: 'bc'",
         ),
     ]
     (tmp_path / "a_file").write_text("")
@@ -806,6 +806,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
     cases += [  # settings out of range, refused before the run folder is made
         (("transfer.reward", "--set", "dst=nosuch", *out), "--dst sets it"),
         (("transfer.reward", "--set", "seeds=[0,0]", *out), "--seeds sets it"),
+        (("transfer.data", "--set", "method=gail", *out), "--method sets it"),
         (("transfer.reward", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5: at least 1"),
         (("transfer.reward", "--set", "restarts=0", *out), "restarts=0: at least 1"),
         (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -320,6 +321,7 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("run", "--grid", "learner.reward_lr", "--out", str(tmp_path / "x")), "use KEY=VALUE"),
         (("status", str(tmp_path)), "not a sweep folder"),
         (("run", "--set", "method=bogus", "--out", str(tmp_path / "x")), "one of ml_irl"),
+        (("run", "--set", "method=bc", "--out", str(tmp_path / "x")), "learns no reward"),
         (("run", "--set", "learner.reward_lr=-1", "--out", str(tmp_path / "x")), "reward_lr"),
         (("run", "--set", "seeds=[1]", "--out", str(tmp_path / "x")), "--seeds sets it"),
         (("run", "--parallel", "0", "--out", str(tmp_path / "x")), "--parallel: 0: at least 1"),
@@ -381,6 +383,51 @@ def test_a_cell_another_driver_holds_is_skipped_and_not_reported_failed(
     err = capsys.readouterr().err
     assert "1 run(s) skipped, another driver is running them: reward-defaults-seed0" in err
     assert "failed" not in err
+
+
+def test_a_sweeps_method_runs_with_that_methods_defaults_not_ml_irls(tmp_path) -> None:
+    from transfer import data
+    from transfer.experiments.cli import resolve
+
+    spec = parse_spec(
+        {
+            "experiments": ["data"],
+            "seeds": [0],
+            "variants": [{"name": "gail", "set": {"method": "gail"}}],
+        }
+    )
+    (cell,) = spec.cells()
+    command = cell.command(tmp_path / "cell", spec.budget)
+    assert command[command.index("--method") + 1] == "gail" and "method=" not in " ".join(command)
+    config, _ = resolve(data.build_parser().parse_args(command[3:]), "data_transfer")
+    assert config.method == "gail"
+    # GAIL's own defaults between the ants, not ML-IRL's (no clamp, a gradient penalty of 100)
+    assert (config.learner.reward_clamp, config.learner.reward_grad_penalty) == (10.0, 0.0)
+
+
+def test_a_sweep_whose_started_cells_this_code_would_configure_otherwise_is_refused(
+    tmp_path,
+) -> None:
+    from transfer.experiments.sweeps import prepare, setting_config
+
+    spec = parse_spec({"experiments": ["reward"], "budget": "smoke", "seeds": [0, 1]})
+    folder = tmp_path / "sweep"
+    first, second = prepare(folder, spec)
+    started = setting_config(first.overrides, "reward", "smoke", list(first.seeds))
+    saved = folder / "cells" / first.name / "config.json"
+    saved.parent.mkdir(parents=True)
+    saved.write_text(json.dumps(dataclasses.asdict(started)))
+    assert [c.name for c in prepare(folder, spec)] == [first.name, second.name]  # the same code
+    then = dataclasses.asdict(started)
+    then["learner"]["reward_lr"] *= 10  # the default it started with, since changed
+    saved.write_text(json.dumps(then))
+    with pytest.raises(SweepError, match="a default changed since the sweep started") as error:
+        prepare(folder, spec)
+    assert f"run {first.name} with other settings" in str(error.value)
+    assert "learner.reward_lr" in str(error.value)
+    del then["learner"]["reward_lr"]  # a setting newer than the run counts as its field default
+    saved.write_text(json.dumps(then))
+    assert len(prepare(folder, spec)) == 2
 
 
 def test_grid_values_split_at_the_commas_outside_brackets() -> None:

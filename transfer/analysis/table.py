@@ -59,15 +59,6 @@ class Row:
     commit: str | None
 
 
-def _flatten(document: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(document, dict):
-        flat = {}
-        for key, value in document.items():
-            flat |= _flatten(value, f"{prefix}{key}.")
-        return flat
-    return {prefix[:-1]: document}
-
-
 def encode(value: Any) -> str:
     return json.dumps(value, separators=(",", ":"))
 
@@ -80,31 +71,22 @@ def feature_name(indices: list[int] | None) -> str:
     return named[0] if named else encode(indices)
 
 
-def _field_defaults() -> dict[str, Any]:
-    """Every setting of ``PipelineConfig`` at its dataclass field's default, flattened."""
-    from transfer.experiments.config import PipelineConfig
-
-    values = {}
-    for f in dataclasses.fields(PipelineConfig):
-        if f.default is not dataclasses.MISSING:
-            values[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            value = f.default_factory()
-            values[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
-    return _flatten(values)
-
-
 def changes(config: dict[str, Any]) -> str:
     """The run's settings that differ from today's defaults for its kind and budget (leaving out
     those that only change how it is observed or computed, ``NOT_LEARNING``)."""
-    from transfer.experiments.config import PipelineConfig, default_config
+    from transfer.experiments.config import (
+        PipelineConfig,
+        default_config,
+        field_defaults,
+        flatten,
+    )
 
     ends = {k: config[k] for k in ("src", "dst", "method") if k in config}
-    default = _flatten(dataclasses.asdict(default_config(config["kind"], config["budget"], **ends)))
-    ours = _flatten({"demo_episodes": None, **config})  # the first runs used every demonstration
+    default = flatten(dataclasses.asdict(default_config(config["kind"], config["budget"], **ends)))
+    ours = flatten({"demo_episodes": None, **config})  # the first runs used every demonstration
     # a setting newer than the run: it ran as the setting's field default (its code had no such
     # option), not as today's default for its envs
-    ours = {**{k: v for k, v in _field_defaults().items() if k in default}, **ours}
+    ours = {**{k: v for k, v in field_defaults().items() if k in default}, **ours}
     # each method against its own defaults, and named when it is not the default one
     method = config.get("method", PipelineConfig.method)
     differ = [] if method == PipelineConfig.method else [f"method={encode(method)}"]

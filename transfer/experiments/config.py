@@ -138,6 +138,7 @@ BY_OPTION = {
     "demo_episodes": "--demo-episodes",
     "reward": "--reward",
     "threads": "--threads",
+    "method": "--method",  # it picks the defaults the other settings start from
 }
 #: Every setting that ``--set`` refuses, with what sets it instead.
 REFUSED = {
@@ -247,6 +248,46 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
     config.learner.iterations = config.schedule.irl_iterations
     config.learner.sac_steps = config.schedule.sac_steps
     return config
+
+
+def flatten(document: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested settings document as ``{dotted.key: value}``, the keys ``--set`` takes."""
+    if isinstance(document, dict):
+        flat = {}
+        for key, value in document.items():
+            flat |= flatten(value, f"{prefix}{key}.")
+        return flat
+    return {prefix[:-1]: document}
+
+
+def field_defaults() -> dict[str, Any]:
+    """Every setting of ``PipelineConfig`` at its dataclass field's default, flattened: what a
+    setting newer than a saved run was when it ran (its code had no such option)."""
+    values = {}
+    for f in dataclasses.fields(PipelineConfig):
+        if f.default is not dataclasses.MISSING:
+            values[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            value = f.default_factory()
+            values[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
+    return flatten(values)
+
+
+def setting_differences(saved: dict[str, Any], config: PipelineConfig) -> list[str]:
+    """The settings in which ``config`` differs from a run's saved ``config.json``, as
+    ``key: saved -> now`` (a setting the run's code did not have counts as its field default;
+    the demonstrations' path, which names the checkout, is left out)."""
+    now = flatten(dataclasses.asdict(config))
+    then = {**{k: v for k, v in field_defaults().items() if k in now}, **flatten(saved)}
+
+    def plain(value: Any) -> Any:
+        return list(value) if isinstance(value, tuple) else value
+
+    return [
+        f"{key}: {json.dumps(plain(then.get(key)))} -> {json.dumps(plain(value))}"
+        for key, value in sorted(now.items())
+        if key != "demos" and plain(then.get(key)) != plain(value)
+    ]
 
 
 def config_from_json(document: dict[str, Any]) -> PipelineConfig:

@@ -25,13 +25,17 @@ import subprocess
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rewards import storage
 from transfer.common.metrics import read_jsonl
 from transfer.errors import TransferError
 
+if TYPE_CHECKING:
+    from transfer.experiments.config import PipelineConfig
+
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
+EXPERIMENT_KINDS = {"reward": "reward_transfer", "data": "data_transfer"}
 CELL_BUSY = 75  # EX_TEMPFAIL: another driver's worker holds the cell's lock and is running it
 SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
 
@@ -55,8 +59,10 @@ class Cell:
         sets = [
             arg
             for key, value in self.overrides.items()
+            if key != "method"
             for arg in ("--set", f"{key}={encode(value)}")
         ]
+        method = ["--method", self.overrides["method"]] if "method" in self.overrides else []
         return [
             sys.executable,
             "-m",
@@ -65,6 +71,7 @@ class Cell:
             *map(str, self.seeds),
             "--budget",
             budget,
+            *method,
             *sets,
             "--out",
             str(folder),
@@ -186,29 +193,65 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     return sweep
 
 
-def check_setting(name: str, overrides: dict[str, Any], experiment: str, sweep: Sweep) -> None:
-    """Build the configuration a cell of this setting runs with, as its pipeline will, and check
-    it whole (``check_config``), so that a typo or a value out of range fails now, not in
-    every cell once the sweep is under way."""
+def setting_config(
+    overrides: dict[str, Any], experiment: str, budget: str, seeds: list[int]
+) -> PipelineConfig:
+    """The configuration a cell of this setting runs with, built as its pipeline builds it and
+    checked whole (``ConfigError`` otherwise)."""
     from transfer.experiments.config import (
         REFUSED,
         ConfigError,
+        PipelineConfig,
         apply_override,
         complete_config,
         default_config,
     )
 
-    kind = {"reward": "reward_transfer", "data": "data_transfer"}[experiment]
-    where = f"setting {name or 'defaults'} ({experiment})"
+    method = overrides.get("method", PipelineConfig.method)  # a spec's method is --method
+    if not isinstance(method, str):
+        raise ConfigError(f"method {method!r}: a method's name")
+    config = default_config(EXPERIMENT_KINDS[experiment], budget, seeds=list(seeds), method=method)
+    for key, value in overrides.items():
+        if key == "method":
+            continue
+        if key in REFUSED:
+            raise ConfigError(f"{key}: {REFUSED[key]}")
+        apply_override(config, key, encode(value))
+    return complete_config(config)
+
+
+def check_setting(name: str, overrides: dict[str, Any], experiment: str, sweep: Sweep) -> None:
+    """Check the configuration a cell of this setting runs with (``setting_config``), so that a
+    typo or a value out of range fails now, not in every cell once the sweep is under way."""
+    from transfer.experiments.config import ConfigError
+
     try:
-        config = default_config(kind, sweep.budget, seeds=list(sweep.seeds))
-        for key, value in overrides.items():
-            if key in REFUSED:
-                raise ConfigError(f"{key}: {REFUSED[key]}")
-            apply_override(config, key, encode(value))
-        complete_config(config)
+        setting_config(overrides, experiment, sweep.budget, sweep.seeds)
     except ConfigError as error:
+        where = f"setting {name or 'defaults'} ({experiment})"
         raise SweepError(f"{where}: {str(error).replace('--set ', '')}") from None
+
+
+def check_defaults(folder: Path, sweep: Sweep) -> None:
+    """Refuse to go on with a sweep whose started cells this code would configure otherwise
+    than they ran (a default changed since): its pending cells would run another setting
+    under the same name. The remedy is to run it from a checkout of the code it started on."""
+    from transfer.experiments.config import setting_differences
+
+    for cell in sweep.cells():
+        saved = folder / "cells" / cell.name / "config.json"
+        if not saved.is_file():
+            continue
+        config = setting_config(cell.overrides, cell.experiment, sweep.budget, list(cell.seeds))
+        if differences := setting_differences(storage.read_json(saved), config):
+            results = saved.parent / "results.json"
+            commit = storage.read_json(results).get("project_commit") if results.is_file() else None
+            code = f"commit {commit}" if commit else "the code it started on"
+            raise SweepError(
+                f"{folder}: this code would run {cell.name} with other settings than it ran with "
+                f"({'; '.join(differences[:3])}): a default changed since the sweep started; "
+                f"run it from a checkout of {code}"
+            )
 
 
 # ---------------------------------------------------------------------------------- sweep folder
@@ -227,6 +270,7 @@ def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
         previous = storage.read_json(path)
         if previous.get("sweep") != document["sweep"]:
             raise SweepError(f"{folder} holds another sweep; run this one in another folder")
+        check_defaults(folder, sweep)
     else:
         (folder / "cells").mkdir(parents=True, exist_ok=True)
         storage.atomic_write_json(path, document)
