@@ -662,6 +662,30 @@ def test_a_run_reaching_a_baseline_another_run_is_computing_waits_and_reuses_it(
     assert run.done("2_sac_true_reward")["final"] == final
 
 
+def test_a_run_killed_before_publishing_its_baseline_publishes_it_when_resumed(tmp_path) -> None:
+    from transfer.experiments import baselines
+    from transfer.experiments.config import default_config
+    from transfer.experiments.folders import Run
+
+    config = default_config("data_transfer", "smoke", seeds=[0])
+    run = Run(config, tmp_path / "run", progress=False, prog="test")
+    final = {"step": 10, "deterministic": [3.0], "stochastic": [2.0]}
+    policies = run.stage_dir("2_sac_true_reward") / "policies"
+    policies.mkdir(parents=True)
+    (policies / "seed-0.json").write_text("{}")
+    run.finish("2_sac_true_reward", {"curve": [final], "final": final})  # then killed
+    cache = tmp_path / "baselines" / baselines.baseline_key(config, "disabled_ant")
+    assert not cache.exists()
+    resumed = Run(config, tmp_path / "run", progress=False, prog="test")
+    assert baselines.ground_truth(resumed, "2_sac_true_reward", "disabled_ant")["final"] == final
+    published = json.loads((cache / "done.json").read_text())
+    assert published["final"] == final
+    assert published["key"] == json.loads(
+        json.dumps(baselines.baseline_inputs(config, "disabled_ant"))
+    )
+    assert (cache / "policies" / "seed-0.json").is_file()
+
+
 def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve

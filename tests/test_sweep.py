@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -408,26 +407,43 @@ def test_a_sweeps_method_runs_with_that_methods_defaults_not_ml_irls(tmp_path) -
 def test_a_sweep_whose_started_cells_this_code_would_configure_otherwise_is_refused(
     tmp_path,
 ) -> None:
-    from transfer.experiments.sweeps import prepare, setting_config
+    from transfer.experiments.cli import resolve
+    from transfer.experiments.sweeps import EXPERIMENTS, check_defaults, prepare
+    from transfer.reward import build_parser
 
-    spec = parse_spec({"experiments": ["reward"], "budget": "smoke", "seeds": [0, 1]})
+    spec = parse_spec(
+        {
+            "experiments": ["reward"],
+            "budget": "smoke",
+            "seeds": [0, 1],
+            "variants": [{"name": "ml", "set": {}}, {"name": "gail", "set": {"method": "gail"}}],
+        }
+    )
     folder = tmp_path / "sweep"
-    first, second = prepare(folder, spec)
-    started = setting_config(first.overrides, "reward", "smoke", list(first.seeds))
-    saved = folder / "cells" / first.name / "config.json"
-    saved.parent.mkdir(parents=True)
-    saved.write_text(json.dumps(dataclasses.asdict(started)))
-    assert [c.name for c in prepare(folder, spec)] == [first.name, second.name]  # the same code
-    then = dataclasses.asdict(started)
+    cells = prepare(folder, spec)
+    for cell in cells[:2]:  # started, each by its own command, as a driver starts it
+        command = cell.command(folder / "cells" / cell.name, spec.budget)
+        assert command[2] == EXPERIMENTS["reward"]
+        resolve(build_parser().parse_args(command[3:]), "reward_transfer")
+    check_defaults(folder, spec, cells)  # the same code: nothing differs
+    saved = folder / "cells" / cells[0].name / "config.json"
+    then = json.loads(saved.read_text())
     then["learner"]["reward_lr"] *= 10  # the default it started with, since changed
+    then["learner"]["gone"] = 1  # an option this code no longer has
     saved.write_text(json.dumps(then))
     with pytest.raises(SweepError, match="a default changed since the sweep started") as error:
-        prepare(folder, spec)
-    assert f"run {first.name} with other settings" in str(error.value)
-    assert "learner.reward_lr" in str(error.value)
-    del then["learner"]["reward_lr"]  # a setting newer than the run counts as its field default
+        check_defaults(folder, spec, cells)
+    assert f"({cells[0].name}: learner.gone: 1 -> (no such setting); learner.reward_lr" in str(
+        error.value
+    )
+    for cell in cells:  # when every cell to run has finished, nothing runs under a stale name
+        (folder / "cells" / cell.name / "results.json").parent.mkdir(parents=True, exist_ok=True)
+        (folder / "cells" / cell.name / "results.json").write_text("{}")
+    check_defaults(folder, spec, cells)
+    del then["learner"]["reward_lr"], then["learner"]["gone"]  # older code: the field default
     saved.write_text(json.dumps(then))
-    assert len(prepare(folder, spec)) == 2
+    (folder / "cells" / cells[-1].name / "results.json").unlink()
+    check_defaults(folder, spec, cells)
 
 
 def test_grid_values_split_at_the_commas_outside_brackets() -> None:

@@ -55,6 +55,7 @@ from transfer.experiments.sweeps import (
     CELL_BUSY,
     EXPERIMENTS,
     SweepError,
+    check_defaults,
     execute,
     parse_spec,
     prepare,
@@ -196,6 +197,7 @@ def main(args) -> int:
             raise UsageError(f"--out {folder}: a file, not a folder")
         cells = select(sweep.cells(), args.cells)  # a bad pattern is refused before any folder
         prepare(folder, sweep)
+        check_defaults(folder, sweep, cells)
     except SweepError as error:
         raise UsageError(str(error)) from None
     print(f"sweep {folder}: {len(cells)} runs", file=sys.stderr)

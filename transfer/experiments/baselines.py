@@ -125,26 +125,29 @@ def ground_truth(run: Run, stage: str, env: str) -> dict[str, Any]:
     SAC settings, schedule and thread count, so a run reuses the result of an earlier run in the
     same parent folder (``baselines/KEY/``: its curve and final policies), or the part of a
     baseline for more seeds (``baseline_from_superset``), instead of computing it again; a run
-    that finds another computing it waits for that result."""
+    that finds another computing it waits for that result. A run killed between finishing the
+    stage and publishing it publishes it when resumed."""
     cache = run.dir.parent / "baselines" / baseline_key(run.config, env) / "done.json"
-    if run.done(stage) is not None:
+    done = run.done(stage)
+    if done is not None and (cache.exists() or "reused_from" in done):
         return train_and_evaluate(run, stage, env, rewards=None)  # says it is done
     with computing(cache.parent.with_suffix(".lock"), run, stage):
-        if not cache.exists():
+        if done is None and not cache.exists():
             baseline_from_superset(cache.parent, baseline_inputs(run.config, env))
-        if cache.exists():
+        if done is None and cache.exists():
             run.say(f"{stage}: reusing the ground-truth baseline of {cache.parent}")
             return run.finish(stage, {**storage.read_json(cache), "reused_from": str(cache.parent)})
-        result = train_and_evaluate(run, stage, env, rewards=None)
-        policies = run.stage_dir(stage) / "policies"
-        if policies.is_dir() and not (cache.parent / "policies").exists():
-            publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
-        storage.atomic_write_json(
-            cache,
-            {
-                "curve": result["curve"],
-                "final": result["final"],
-                "key": baseline_inputs(run.config, env),
-            },
-        )
+        result = train_and_evaluate(run, stage, env, rewards=None)  # or resumes it, or is done
+        if not cache.exists():
+            policies = run.stage_dir(stage) / "policies"
+            if policies.is_dir() and not (cache.parent / "policies").exists():
+                publish_policies(sorted(policies.iterdir()), cache.parent / "policies")
+            storage.atomic_write_json(
+                cache,
+                {
+                    "curve": result["curve"],
+                    "final": result["final"],
+                    "key": baseline_inputs(run.config, env),
+                },
+            )
         return result

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -261,32 +262,47 @@ def flatten(document: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def field_defaults() -> dict[str, Any]:
-    """Every setting of ``PipelineConfig`` at its dataclass field's default, flattened: what a
-    setting newer than a saved run was when it ran (its code had no such option)."""
-    values = {}
-    for f in dataclasses.fields(PipelineConfig):
-        if f.default is not dataclasses.MISSING:
-            values[f.name] = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            value = f.default_factory()
-            values[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
-    return flatten(values)
+    """Every setting of ``PipelineConfig`` at its dataclass field's default (for a field without
+    one, such as the schedule, those of its own fields that have one), flattened: what a setting
+    newer than a saved run was when it ran (its code had no such option)."""
+
+    def defaults(cls: type) -> dict[str, Any]:
+        types = typing.get_type_hints(cls)
+        values = {}
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING:
+                values[f.name] = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                value = f.default_factory()
+                values[f.name] = (
+                    dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
+                )
+            elif dataclasses.is_dataclass(types[f.name]):
+                values[f.name] = defaults(types[f.name])
+        return values
+
+    return flatten(defaults(PipelineConfig))
 
 
 def setting_differences(saved: dict[str, Any], config: PipelineConfig) -> list[str]:
     """The settings in which ``config`` differs from a run's saved ``config.json``, as
     ``key: saved -> now`` (a setting the run's code did not have counts as its field default;
-    the demonstrations' path, which names the checkout, is left out)."""
+    one this code does not have is a difference; the demonstrations' path, which names the
+    checkout, is left out)."""
     now = flatten(dataclasses.asdict(config))
     then = {**{k: v for k, v in field_defaults().items() if k in now}, **flatten(saved)}
 
     def plain(value: Any) -> Any:
         return list(value) if isinstance(value, tuple) else value
 
+    def shown(flat: dict[str, Any], key: str) -> str:
+        return json.dumps(plain(flat[key])) if key in flat else "(no such setting)"
+
     return [
-        f"{key}: {json.dumps(plain(then.get(key)))} -> {json.dumps(plain(value))}"
-        for key, value in sorted(now.items())
-        if key != "demos" and plain(then.get(key)) != plain(value)
+        f"{key}: {shown(then, key)} -> {shown(now, key)}"
+        for key in sorted(set(now) | set(then))
+        if key != "demos"
+        and (key not in now or key not in then or plain(then[key]) != plain(now[key]))
     ]
 
 

@@ -232,26 +232,35 @@ def check_setting(name: str, overrides: dict[str, Any], experiment: str, sweep: 
         raise SweepError(f"{where}: {str(error).replace('--set ', '')}") from None
 
 
-def check_defaults(folder: Path, sweep: Sweep) -> None:
-    """Refuse to go on with a sweep whose started cells this code would configure otherwise
-    than they ran (a default changed since): its pending cells would run another setting
-    under the same name. The remedy is to run it from a checkout of the code it started on."""
+def check_defaults(folder: Path, sweep: Sweep, cells: list[Cell]) -> None:
+    """Refuse to run ``cells`` of a sweep whose started cells this code would configure otherwise
+    than they ran (a default changed since): a pending cell would run another setting under the
+    name its finished siblings ran with. Nothing is refused when every cell to run has finished.
+    The remedy is to run the sweep from a checkout of the code it started on."""
     from transfer.experiments.config import setting_differences
 
+    if all((folder / "cells" / c.name / "results.json").exists() for c in cells):
+        return
+    drifted, commits = [], set()
     for cell in sweep.cells():
         saved = folder / "cells" / cell.name / "config.json"
         if not saved.is_file():
             continue
         config = setting_config(cell.overrides, cell.experiment, sweep.budget, list(cell.seeds))
         if differences := setting_differences(storage.read_json(saved), config):
+            drifted.append((cell.name, differences))
             results = saved.parent / "results.json"
-            commit = storage.read_json(results).get("project_commit") if results.is_file() else None
-            code = f"commit {commit}" if commit else "the code it started on"
-            raise SweepError(
-                f"{folder}: this code would run {cell.name} with other settings than it ran with "
-                f"({'; '.join(differences[:3])}): a default changed since the sweep started; "
-                f"run it from a checkout of {code}"
-            )
+            if results.is_file() and (commit := storage.read_json(results).get("project_commit")):
+                commits.add(commit[:7])
+    if drifted:
+        name, differences = drifted[0]
+        code = f"the code it started on (its cells finished at {', '.join(sorted(commits))})"
+        raise SweepError(
+            f"{folder}: this code would run {len(drifted)} started cell(s) with other settings "
+            f"than they ran with ({name}: {'; '.join(differences[:3])}): a default changed "
+            f"since the sweep started; run it from a checkout of "
+            f"{code if commits else 'the code it started on'}"
+        )
 
 
 # ---------------------------------------------------------------------------------- sweep folder
@@ -270,7 +279,6 @@ def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
         previous = storage.read_json(path)
         if previous.get("sweep") != document["sweep"]:
             raise SweepError(f"{folder} holds another sweep; run this one in another folder")
-        check_defaults(folder, sweep)
     else:
         (folder / "cells").mkdir(parents=True, exist_ok=True)
         storage.atomic_write_json(path, document)
