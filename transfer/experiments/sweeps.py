@@ -254,12 +254,11 @@ def check_defaults(folder: Path, sweep: Sweep, cells: list[Cell]) -> None:
                 commits.add(commit[:7])
     if drifted:
         name, differences = drifted[0]
-        code = f"the code it started on (its cells finished at {', '.join(sorted(commits))})"
+        finished = f" (its cells finished at {', '.join(sorted(commits))})" if commits else ""
         raise SweepError(
             f"{folder}: this code would run {len(drifted)} started cell(s) with other settings "
             f"than they ran with ({name}: {'; '.join(differences[:3])}): a default changed "
-            f"since the sweep started; run it from a checkout of "
-            f"{code if commits else 'the code it started on'}"
+            f"since the sweep started; run it from a checkout of the code it started on{finished}"
         )
 
 
