@@ -53,12 +53,21 @@ OBSERVATION_NAMES: tuple[str, ...] = (
 #: ant morphology has it with the same meaning, whatever its legs, so a reward of it alone cannot
 #: ask a changed robot to reproduce the source robot's leg motions or foot contacts.
 TORSO_INDICES: tuple[int, ...] = (0, 1, 2, 3, 4, 13, 14, 15, 16, 17, 18)
-TORSO_TEXT = "0-4 and 13-18: torso height, orientation, linear and angular velocity"
 
-#: Named observation subsets a reward can read (``learner.obs_indices=NAME``).
+#: Named observation subsets a reward can read (``learner.obs_indices=NAME``), each with what it
+#: holds in words.
 FEATURE_SETS: dict[str, tuple[int, ...]] = {
     "torso": TORSO_INDICES,
     "no_contacts": tuple(range(27)),  # qpos[2:] and qvel, without the 84 contact-force entries
+    # Where the body goes, not how: its posture and rocking are what a changed body does
+    # differently, its translation is what a locomotion task asks of any body.
+    "torso_linear_velocity": (13, 14, 15),
+}
+FEATURE_TEXT: dict[str, str] = {
+    "torso": "the torso's state only (11 entries: observation 0-4 and 13-18: torso height, "
+    "orientation, linear and angular velocity)",
+    "no_contacts": "the 27 joint-space entries (no contact forces)",
+    "torso_linear_velocity": "the torso's linear velocity only (3 entries: observation 13-15)",
 }
 
 

@@ -709,6 +709,22 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     assert (saved.learner.iterations, saved.schedule.irl_iterations) == (7, 7)
 
 
+@pytest.mark.parametrize("name", ["torso", "no_contacts", "torso_linear_velocity"])
+def test_a_named_feature_set_reaches_the_learner_and_the_report_names_it(name, tmp_path) -> None:
+    from envs.ant import FEATURE_SETS, FEATURE_TEXT
+    from transfer import reward
+    from transfer.experiments.cli import resolve
+    from transfer.experiments.report import reward_features
+
+    args = reward.build_parser().parse_args(
+        ["--set", f"learner.obs_indices={name}", "--out", str(tmp_path / "run")]
+    )
+    config, _ = resolve(args, "reward_transfer")
+    assert config.learner.obs_indices == FEATURE_SETS[name]
+    assert reward_features(config.learner.obs_indices) == FEATURE_TEXT[name]
+    assert reward_features((13, 14)) == "2 observation entries [13, 14]"
+
+
 def test_ml_irl_on_the_ants_defaults_to_a_gradient_penalty_and_no_output_clamp(tmp_path) -> None:
     from transfer import reward
     from transfer.experiments.cli import resolve

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 import envs
-from envs.ant import FEATURE_SETS, OBSERVATION_NAMES, TORSO_INDICES, TORSO_TEXT
+from envs.ant import FEATURE_SETS, FEATURE_TEXT, OBSERVATION_NAMES
 from rewards import storage
 from rewards.registry import project_commit
 from transfer import __version__
@@ -277,10 +277,9 @@ def reward_features(indices: tuple[int, ...] | None) -> str:
     """What a reward reads, in words: all entries, or the named ones."""
     if indices is None:
         return f"all {len(OBSERVATION_NAMES)} observation entries"
-    if list(indices) == list(TORSO_INDICES):
-        return f"the torso's state only ({len(indices)} entries: observation {TORSO_TEXT})"
-    if list(indices) == list(FEATURE_SETS["no_contacts"]):
-        return "the 27 joint-space entries (no contact forces)"
+    for name, members in FEATURE_SETS.items():
+        if list(indices) == list(members):
+            return FEATURE_TEXT[name]
     return f"{len(indices)} observation entries {list(indices)}"
 
 
