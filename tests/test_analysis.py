@@ -321,7 +321,16 @@ def test_versus_comparison_pairs_each_setting_with_the_base_run_seed_by_seed(tmp
     assert "learner.obs_indices=all" in result.stderr  # the settings it could have named
 
 
-def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not() -> None:
+@pytest.mark.parametrize(
+    "extra, group",
+    [
+        ("hip_1_velocity", "leg 1 joints"),
+        ("torso_wy", "torso angular velocity"),  # rocking, apart from running
+    ],
+)
+def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not(
+    extra: str, group: str
+) -> None:
     import torch
 
     from envs.ant import OBSERVATION_NAMES
@@ -336,7 +345,7 @@ def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not()
     names = list(OBSERVATION_NAMES)
     weight = torch.zeros(111, 1)
     weight[names.index("torso_vx")] = 1.0  # the true reward's main term
-    weight[names.index("hip_1_velocity")] = 3.0  # and what the true reward ignores
+    weight[names.index(extra)] = 3.0  # and what the true reward ignores
     net = RewardNet(
         RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(), clamp=None),
         [weight],
@@ -344,12 +353,11 @@ def test_attribution_finds_the_entry_a_reward_reads_that_the_true_one_does_not()
     )
     result = attribute(net, states, states.mean(0))
     assert result.shares.sum() == pytest.approx(1.0)
-    assert result.top(1)[0][0] == "hip_1_velocity" and result.top(1)[0][1] > 0.5
+    assert result.top(1)[0][0] == extra and result.top(1)[0][1] > 0.5
     groups = result.grouped()
-    assert max(groups, key=groups.get).startswith("leg 1 joints")
-    assert (
-        groups["torso velocity"] < 0
-    )  # where the two rewards agree, it pulls against the disagreement
+    assert max(groups, key=groups.get).startswith(group)
+    # where the two rewards agree, it pulls against the disagreement
+    assert groups["torso linear velocity"] < 0
 
 
 def test_a_report_says_what_the_paper_budget_gave_with_the_same_settings(

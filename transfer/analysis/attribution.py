@@ -46,7 +46,13 @@ BODIES = (
 
 def _groups() -> dict[str, list[int]]:
     names = list(OBSERVATION_NAMES)
-    groups = {"torso height, orientation": list(range(5)), "torso velocity": list(range(13, 19))}
+    groups = {
+        "torso height, orientation": list(range(5)),
+        "torso linear velocity": [13, 14, 15],
+        # How the body rocks and turns as it moves, apart from where it goes: a reward can pay
+        # the one for the other (a gait that rocks without running).
+        "torso angular velocity": [16, 17, 18],
+    }
     for leg in range(1, 5):
         groups[f"leg {leg} joints (hip_{leg}, ankle_{leg}: angle, velocity)"] = [
             i
