@@ -533,3 +533,22 @@ def test_every_committed_sweep_spec_passes_the_settings_check(spec: Path) -> Non
     sweep = parse_spec(tomllib.loads(spec.read_text()))  # raises SweepError on a bad setting
     assert sweep.cells()
     assert "--out results/" in spec.read_text(), "the spec's header names the folder it fills"
+
+
+@pytest.mark.parametrize("spec", sorted((ROOT / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
+def test_a_committed_spec_still_describes_the_sweep_its_committed_folder_ran(spec: Path) -> None:
+    """An edited spec would orphan its folder (``prepare`` refuses "another sweep"), and the
+    README's commands that name both would no longer reproduce it."""
+    import re
+    import tomllib
+    from dataclasses import asdict
+
+    text = spec.read_text()
+    folders = re.findall(rf"transfer\.sweep run sweeps/{re.escape(spec.name)} --out (\S+)", text)
+    assert folders, "the spec's header gives its own run command"
+    for folder in folders:
+        recorded = ROOT / folder / "sweep.json"
+        if recorded.exists():  # a sweep not yet run (or not committed) has none
+            assert (
+                asdict(parse_spec(tomllib.loads(text))) == json.loads(recorded.read_text())["sweep"]
+            )
