@@ -20,7 +20,7 @@ import pytest
 import rerun as rr
 import torch
 
-from envs.ant import TORSO_INDICES
+from envs.ant import FEATURE_SETS, TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry, load_folder
 from transfer.analysis.agreement import REWARD_COPIES
@@ -709,9 +709,9 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     assert (saved.learner.iterations, saved.schedule.irl_iterations) == (7, 7)
 
 
-@pytest.mark.parametrize("name", ["torso", "no_contacts", "torso_linear_velocity"])
+@pytest.mark.parametrize("name", sorted(FEATURE_SETS))  # each has its words, FEATURE_TEXT
 def test_a_named_feature_set_reaches_the_learner_and_the_report_names_it(name, tmp_path) -> None:
-    from envs.ant import FEATURE_SETS, FEATURE_TEXT
+    from envs.ant import FEATURE_TEXT
     from transfer import reward
     from transfer.experiments.cli import resolve
     from transfer.experiments.report import reward_features
