@@ -516,7 +516,9 @@ def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, regis
     assert refused.returncode == 2 and "invalid choice: 'bc'" in refused.stderr
 
 
-def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) -> None:
+def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(
+    tmp_path, registry_env
+) -> None:
     run_dir = tmp_path / "run"
     args = [
         sys.executable,
@@ -544,7 +546,9 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     assert latest.exists(), "the run never reached its destination SAC's first checkpoint"
     process.wait()
     assert not (run_dir / "results.json").exists()
-    resumed = command("transfer.reward", "--resume", str(run_dir), env=registry_env)
+    # resumed on a machine whose registry never held the rewards: the folder's copies serve
+    elsewhere = {**registry_env, "TRANSFER_REWARDS_DIR": str(tmp_path / "empty")}
+    resumed = command("transfer.reward", "--resume", str(run_dir), env=elsewhere)
     assert resumed.returncode == 0, resumed.stderr
     assert "1_ml_irl_source: already done" in resumed.stderr
     assert "2_sac_learned_reward: resuming at step" in resumed.stderr  # from its checkpoint
@@ -554,6 +558,7 @@ def test_kill_9_then_resume_finishes_without_corruption(tmp_path, registry_env) 
     assert "--out" in results["command"] and "--resume" in results["resumed_with"][0]
     for name in Registry().names():  # one version per seed: the finished stage was not redone
         assert Registry().versions(name) == [1]
+    assert Registry(tmp_path / "empty").names() == []
 
 
 def test_the_ground_truth_is_reused_only_for_the_same_destination_seeds_sac_and_schedule() -> None:

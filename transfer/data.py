@@ -56,7 +56,7 @@ def main(args) -> int:
     if learned.get("closest"):  # the agents closest to the expert's states: a second read-out
         outcomes[labels["closest"]] = {"curve": [], **learned["closest"]}
     if config.retrain and learned["rewards"]:
-        rewards = load_rewards(learned["rewards"], config.dst)
+        rewards = load_rewards(learned["rewards"], config.dst, run_dir)
         outcomes[labels["sac_learned_reward"]] = train_and_evaluate(
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )

@@ -91,7 +91,7 @@ def main(args) -> int:
         method = f"{METHOD_LABELS[config.method]} in {config.src}, rewards {', '.join(refs)}"
     labels = readouts("reward_transfer", config.method, config.readouts)
     stages = list(labels)
-    rewards = load_rewards(refs, config.dst)
+    rewards = load_rewards(refs, config.dst, run_dir)
     outcomes = {
         labels[stages[0]]: train_and_evaluate(pipeline, f"2_{stages[0]}", config.dst, rewards)
     }
@@ -99,7 +99,7 @@ def main(args) -> int:
     for number, (readout, stage) in enumerate(
         zip(config.readouts[1:], stages[1:], strict=True), start=4
     ):
-        rewards = load_rewards(learned["readouts"][readout], config.dst)
+        rewards = load_rewards(learned["readouts"][readout], config.dst, run_dir)
         outcomes[labels[stage]] = train_and_evaluate(
             pipeline, f"{number}_{stage}", config.dst, rewards
         )

@@ -31,7 +31,7 @@ import assets
 import envs
 from rewards import storage
 from rewards.nets import RewardNet
-from rewards.registry import Registry, RegistryError, load_folder
+from rewards.registry import Artifact, Registry, RegistryError, load_folder
 from transfer.common.checkpoint import latest_checkpoint
 from transfer.common.rollouts import PolicyFn, rollout
 from transfer.errors import TransferError
@@ -109,29 +109,33 @@ def kendall_tau(x: Sequence[float], y: Sequence[float]) -> float:
 REWARD_COPIES = "reward_artifacts"
 
 
+def load_run_reward(run_dir: Path, ref: str) -> Artifact:
+    """The reward ``ref`` (``NAME@VERSION``) as the run ``run_dir`` used it: its copy in
+    ``RUN_DIR/reward_artifacts/NAME`` when that holds this version, else the registry's. The copy
+    comes first so that a run folder resumes and is read on a machine whose registry never held
+    (or has lost) its rewards."""
+    name, _, version = ref.partition("@")
+    copy = run_dir / REWARD_COPIES / name
+    try:
+        if copy.is_dir():
+            artifact = load_folder(copy)
+            if not version.isdigit() or artifact.version == int(version):
+                return artifact
+        return Registry().load(ref)
+    except (RegistryError, storage.CorruptFileError) as error:
+        raise AgreementError(str(error)) from None
+
+
 def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
-    """A run's learned rewards: the copies in ``RUN_DIR/reward_artifacts/NAME`` when the folder has them
-    (as in ``results/``), else the registry references of ``rewards.json`` or of ``--reward``."""
+    """A run's learned rewards (``load_run_reward``): the references of ``rewards.json``, or of
+    ``--reward`` for a run that transferred registry rewards."""
     if (run_dir / "rewards.json").exists():
         refs = storage.read_json(run_dir / "rewards.json")["rewards"]
     else:
         refs = storage.read_json(run_dir / "config.json").get("reward") or []
     if not refs:
         raise AgreementError(f"{run_dir}: no learned rewards (is the run finished?)")
-    registry, loaded = Registry(), []
-    for ref in refs:
-        name, _, version = ref.partition("@")
-        copy = run_dir / REWARD_COPIES / name
-        try:
-            artifact = load_folder(copy) if copy.is_dir() else registry.load(ref)
-        except (RegistryError, storage.CorruptFileError) as error:
-            raise AgreementError(str(error)) from None
-        if version.isdigit() and artifact.version != int(version):
-            raise AgreementError(
-                f"{copy}: holds version {artifact.version} of {name}, the run used {ref}"
-            )
-        loaded.append(artifact.net)
-    return refs, loaded
+    return refs, [load_run_reward(run_dir, ref).net for ref in refs]
 
 
 def save_policies(

@@ -23,7 +23,13 @@ from envs.ant import OBSERVATION_NAMES, state_reward
 from rewards import nets, storage
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, check_compatible
-from transfer.analysis.agreement import REWARD_COPIES, save_policies, score
+from transfer.analysis.agreement import (
+    REWARD_COPIES,
+    AgreementError,
+    load_run_reward,
+    save_policies,
+    score,
+)
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, PICK_SEED, RECORD_SEED, Demonstrations, evaluate
 from transfer.experiments.config import MODES, ExperimentError
@@ -457,16 +463,16 @@ def keep_rewards(run_dir: Path, refs: list[str]) -> None:
         os.replace(partial, copy)
 
 
-def load_rewards(refs: list[str], dst: str) -> list[nets.RewardNet]:
-    """Registry rewards checked against the destination's spaces (a clear error if they do not fit)."""
+def load_rewards(refs: list[str], dst: str, run_dir: Path | None = None) -> list[nets.RewardNet]:
+    """Rewards checked against the destination's spaces (a clear error if they do not fit): a
+    run's own copies where ``run_dir`` has them (``load_run_reward``), else the registry's."""
     env = envs.make(dst)
-    registry = Registry()
     loaded = []
     for ref in refs:
         try:
-            artifact = registry.load(ref)
+            artifact = load_run_reward(run_dir, ref) if run_dir else Registry().load(ref)
             check_compatible(artifact.metadata, env.observation_space, env.action_space)
-        except (RegistryError, IncompatibleRewardError) as error:
+        except (AgreementError, RegistryError, IncompatibleRewardError) as error:
             raise ExperimentError(str(error)) from None
         loaded.append(artifact.net)
     return loaded
