@@ -526,6 +526,17 @@ def test_status_bounds_the_time_the_learner_stage_has_left_by_its_logged_sac_rat
     )
 
 
+def test_status_of_a_failed_cell_ends_with_the_last_line_of_its_log(tmp_path) -> None:
+    from transfer.experiments.sweeps import failure
+
+    cell = tmp_path / "cell"
+    assert failure(cell) == ""  # no log yet
+    Path(f"{cell}.log").write_text(
+        "[10:52] 1_ml_irl_source: already done\nerror: no reward named 'r'\n\n"
+    )
+    assert failure(cell) == " -- failed: error: no reward named 'r'"
+
+
 @pytest.mark.parametrize("spec", sorted((ROOT / "sweeps").glob("*.toml")), ids=lambda p: p.stem)
 def test_every_committed_sweep_spec_passes_the_settings_check(spec: Path) -> None:
     import tomllib

@@ -482,6 +482,19 @@ def stage_eta(record: dict, total: object, sac_steps: object) -> str:
     return f", at least {hours:.1f} h left in this stage (its SAC steps alone)" if hours > 0 else ""
 
 
+def failure(folder: Path) -> str:
+    """Why a failed cell stopped: the last line of its log (a command's one-line error, or a
+    traceback's last line), so that ``status`` does not show only its last progress."""
+    log = Path(f"{folder}.log")
+    lines = (
+        [line.strip() for line in log.read_text(errors="replace").splitlines()]
+        if log.exists()
+        else []
+    )
+    lines = [line for line in lines if line]
+    return f" -- failed: {lines[-1]}" if lines else ""
+
+
 def status(folder: Path) -> str:
     _, cells = load(folder)
     states = {c.name: cell_state(folder / "cells" / c.name) for c in cells}
@@ -491,7 +504,9 @@ def status(folder: Path) -> str:
     }
     lines = [", ".join(f"{n} {s}" for s, n in counts.items()), ""]
     lines += [
-        f"{states[c.name]:8s} {c.name}  {last_return(folder / 'cells' / c.name)}" for c in cells
+        f"{states[c.name]:8s} {c.name}  {last_return(folder / 'cells' / c.name)}"
+        + (failure(folder / "cells" / c.name) if states[c.name] == "failed" else "")
+        for c in cells
     ]
     return "\n".join(lines)
 
