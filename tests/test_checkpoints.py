@@ -1,4 +1,5 @@
-"""Checkpoints: a full disk loses one checkpoint, never the run or the last good one."""
+"""Checkpoints: a full disk loses one checkpoint, never the run or the last good one; a resumed
+stage's metrics log reads as if it had never stopped."""
 
 from __future__ import annotations
 
@@ -42,3 +43,52 @@ def test_errors_other_than_a_full_disk_still_stop_the_run(tmp_path) -> None:
 
     with pytest.raises(OSError, match="Input/output"):
         write_checkpoint(tmp_path / "checkpoints", "iteration-10", broken)
+
+
+class Crash(Exception):
+    """Stands for a kill: raised in the middle of a stage."""
+
+
+def destination_sac(folder: Path, crash_at_evaluation: int | None = None) -> list[dict]:
+    """A small SAC stage on Pendulum (two seeds, 600 steps, an evaluation and a checkpoint every
+    200: at episode ends, where a checkpoint continues bit for bit), crashing at its ``crash_at_evaluation``-th evaluation; its metrics log, timings left out."""
+    from contextlib import suppress
+    from itertools import count
+    from unittest import mock
+
+    from transfer.common.metrics import read_jsonl
+    from transfer.experiments import stages
+    from transfer.experiments.config import default_config
+    from transfer.experiments.folders import Run
+
+    config = default_config("reward_transfer", "smoke", src="Pendulum-v1", dst="Pendulum-v1")
+    config.schedule.transfer_steps, config.schedule.eval_every = 600, 200
+    calls, evaluate = count(), stages.evaluate_members
+
+    def evaluate_or_crash(*args, **kwargs):
+        if next(calls) == crash_at_evaluation:
+            raise Crash
+        return evaluate(*args, **kwargs)
+
+    folder.mkdir(exist_ok=True)
+    with mock.patch.object(stages, "evaluate_members", evaluate_or_crash), suppress(Crash):
+        stages.train_and_evaluate(Run(config, folder, False, "test"), "2_sac", config.dst, None)
+    timings = ("updates_per_s",)
+    records = read_jsonl(folder / "metrics.jsonl")
+    return [{k: v for k, v in r.items() if k not in timings} for r in records]
+
+
+def test_a_resumed_or_restarted_stage_logs_as_if_it_had_never_stopped(tmp_path) -> None:
+    import shutil
+
+    whole = destination_sac(tmp_path / "whole")
+    episodes = [r["step"] for r in whole if r.get("event") == "episode"]
+    assert [r["step"] for r in whole if r.get("event") == "evaluation"] == [200, 400, 600]
+    assert 600 in episodes  # logged between the checkpoint at step 400 and the crash
+    # killed at the third evaluation, after the checkpoint at step 400: resumed from it
+    destination_sac(tmp_path / "resumed", crash_at_evaluation=2)
+    assert destination_sac(tmp_path / "resumed") == whole
+    # killed there, its checkpoints then lost: the stage starts over and logs one attempt
+    destination_sac(tmp_path / "restarted", crash_at_evaluation=2)
+    shutil.rmtree(tmp_path / "restarted" / "stages" / "2_sac" / "checkpoints")
+    assert destination_sac(tmp_path / "restarted") == whole

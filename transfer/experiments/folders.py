@@ -12,6 +12,7 @@ killed at any moment without redoing finished work.
 
 from __future__ import annotations
 
+import json
 import shlex
 import sys
 import time
@@ -76,6 +77,40 @@ class Run:
         storage.atomic_write_json(self.stage_dir(name) / "done.json", result)
         self.wall_time()
         return result
+
+    def log_offset(self) -> int:
+        """The metrics log's length in bytes. A checkpoint keeps it, so that a resume cuts off
+        what the killed process logged after that checkpoint (``rewind_log``)."""
+        path = self.dir / "metrics.jsonl"
+        return path.stat().st_size if path.exists() else 0
+
+    def rewind_log(self, offset: int) -> None:
+        """Cut the metrics log back to ``offset`` bytes (a stage resuming from a checkpoint that
+        kept it): what follows was logged by a killed process after that checkpoint, and the
+        resumed stage logs it again."""
+        path = self.dir / "metrics.jsonl"
+        if path.exists() and offset < path.stat().st_size:
+            with path.open("r+b") as file:
+                file.truncate(offset)
+
+    def restart_log(self, stage: str) -> None:
+        """Cut the metrics log back to before ``stage``'s first record, for a stage starting
+        over (its checkpoints lost, e.g. with a machine): otherwise the log would hold two
+        attempts at it, which differ wherever the machine did."""
+        path = self.dir / "metrics.jsonl"
+        if not path.exists():
+            return
+        position = 0
+        with path.open("rb") as file:
+            for line in file:
+                try:
+                    record = json.loads(line)
+                except json.JSONDecodeError:
+                    record = None
+                if isinstance(record, dict) and record.get("stage") == stage:
+                    self.rewind_log(position)
+                    return
+                position += len(line)
 
     def say(self, message: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)

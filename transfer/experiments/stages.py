@@ -2,7 +2,9 @@
 or the true reward (the true reward's run is cached and shared: ``baselines.py``).
 
 Each stage checkpoints as it goes (a kill -9 loses at most the work since the last checkpoint),
-is skipped once its ``done.json`` exists, and keeps its final policies in ``policies/``.
+is skipped once its ``done.json`` exists, and keeps its final policies in ``policies/``. A
+checkpoint notes how long the metrics log was; a resume cuts the log back there, and a stage
+starting over cuts it back to before its first record, so the log holds each step once.
 """
 
 from __future__ import annotations
@@ -153,6 +155,18 @@ def pick_restarts(
     return picked, learned
 
 
+#: A checkpoint's note of how far the metrics log had got when it was taken.
+LOG_MARK = "log.json"
+
+
+def rewind_to_checkpoint(run: Run, checkpoint: Path) -> None:
+    """The metrics log cut back to where it was when ``checkpoint`` was taken (a checkpoint
+    from before checkpoints kept that leaves the log as it is)."""
+    mark = checkpoint / LOG_MARK
+    if mark.exists():
+        run.rewind_log(storage.read_json(mark)["offset"])
+
+
 def train_and_evaluate(
     run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
 ) -> dict[str, Any]:
@@ -170,9 +184,11 @@ def train_and_evaluate(
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
+        rewind_to_checkpoint(run, latest)
         run.say(f"{stage}: resuming at step {agent.steps}")
     else:
         agent, curve = SAC(env, restart_seeds(cfg.seeds, restarts), cfg.sac), []
+        run.restart_log(stage)
     while agent.steps < schedule.transfer_steps:
         agent.learn(
             min(schedule.eval_every, schedule.transfer_steps - agent.steps),
@@ -189,6 +205,7 @@ def train_and_evaluate(
         def write(checkpoint: Path, curve=curve) -> None:
             agent.save(checkpoint / "sac")  # buffer included: an exact resume
             storage.atomic_write_json(checkpoint / "curve.json", curve)
+            storage.atomic_write_json(checkpoint / LOG_MARK, {"offset": run.log_offset()})
 
         write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write, run.say)
         run.wall_time()
@@ -260,8 +277,10 @@ def learner_stage(
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         learner, curve = method.load(latest, demos), storage.read_json(latest / "curve.json")
+        rewind_to_checkpoint(run, latest)
         run.say(f"{stage}: resuming at iteration {learner.iteration}")
     else:
+        run.restart_log(stage)
         try:
             learner, curve = method(env, demos, cfg.seeds, cfg.learner), []
         except ValueError as error:  # demonstrations or settings that do not fit the environment
@@ -317,6 +336,7 @@ def learner_stage(
             def write(checkpoint: Path) -> None:
                 learner.save(checkpoint, with_buffer=not last)
                 storage.atomic_write_json(checkpoint / "curve.json", curve)
+                storage.atomic_write_json(checkpoint / LOG_MARK, {"offset": run.log_offset()})
 
             write_checkpoint(
                 folder / "checkpoints", f"iteration-{learner.iteration}", write, run.say
