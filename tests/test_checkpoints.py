@@ -49,20 +49,28 @@ class Crash(Exception):
     """Stands for a kill: raised in the middle of a stage."""
 
 
-def destination_sac(folder: Path, crash_at_evaluation: int | None = None) -> list[dict]:
-    """A small SAC stage on Pendulum (two seeds, 600 steps, an evaluation and a checkpoint every
-    200: at episode ends, where a checkpoint continues bit for bit), crashing at its ``crash_at_evaluation``-th evaluation; its metrics log, timings left out."""
+def run_stage(folder: Path, stage: str, crash_at_evaluation: int | None = None) -> list[dict]:
+    """A small stage on Pendulum, two seeds, crashing at its ``crash_at_evaluation``-th
+    evaluation; its metrics log, timings left out. ``"2_sac"``: SAC for 600 steps, an evaluation
+    and a checkpoint every 200 (at episode ends, where a checkpoint continues bit for bit);
+    ``"1_ml_irl"``: three ML-IRL iterations of 200 steps on random demonstrations, each
+    evaluated and checkpointed."""
     from contextlib import suppress
     from itertools import count
     from unittest import mock
 
+    import numpy as np
+
     from transfer.common.metrics import read_jsonl
+    from transfer.common.rollouts import collect
     from transfer.experiments import stages
     from transfer.experiments.config import default_config
     from transfer.experiments.folders import Run
 
-    config = default_config("reward_transfer", "smoke", src="Pendulum-v1", dst="Pendulum-v1")
+    config = default_config("data_transfer", "smoke", src="Pendulum-v1", dst="Pendulum-v1")
     config.schedule.transfer_steps, config.schedule.eval_every = 600, 200
+    config.learner.iterations, config.learner.sac_steps = 3, 200
+    config.learner.sac.learning_starts = 200
     calls, evaluate = count(), stages.evaluate_members
 
     def evaluate_or_crash(*args, **kwargs):
@@ -71,24 +79,33 @@ def destination_sac(folder: Path, crash_at_evaluation: int | None = None) -> lis
         return evaluate(*args, **kwargs)
 
     folder.mkdir(exist_ok=True)
+    run = Run(config, folder, False, "test")
     with mock.patch.object(stages, "evaluate_members", evaluate_or_crash), suppress(Crash):
-        stages.train_and_evaluate(Run(config, folder, False, "test"), "2_sac", config.dst, None)
-    timings = ("updates_per_s",)
+        if stage == "2_sac":
+            stages.train_and_evaluate(run, stage, config.dst, None)
+        else:
+            rng = np.random.default_rng(0)
+            demos = collect(lambda o: rng.uniform(-2, 2, 1), config.src, episodes=2, seed=50)
+            stages.learner_stage(run, stage, config.dst, demos, evaluate_env=config.dst)
+    timings = ("updates_per_s", "env_steps_per_s")
     records = read_jsonl(folder / "metrics.jsonl")
     return [{k: v for k, v in r.items() if k not in timings} for r in records]
 
 
-def test_a_resumed_or_restarted_stage_logs_as_if_it_had_never_stopped(tmp_path) -> None:
+@pytest.mark.parametrize("stage", ["2_sac", "1_ml_irl"])
+def test_a_resumed_or_restarted_stage_logs_as_if_it_had_never_stopped(stage, tmp_path) -> None:
     import shutil
 
-    whole = destination_sac(tmp_path / "whole")
-    episodes = [r["step"] for r in whole if r.get("event") == "episode"]
-    assert [r["step"] for r in whole if r.get("event") == "evaluation"] == [200, 400, 600]
-    assert 600 in episodes  # logged between the checkpoint at step 400 and the crash
-    # killed at the third evaluation, after the checkpoint at step 400: resumed from it
-    destination_sac(tmp_path / "resumed", crash_at_evaluation=2)
-    assert destination_sac(tmp_path / "resumed") == whole
+    whole = run_stage(tmp_path / "whole", stage)
+    evaluations = [r for r in whole if r.get("event") == "evaluation"]
+    assert len(evaluations) == 3
+    crash = whole.index(evaluations[2])
+    logged = whole[whole.index(evaluations[1]) + 1 : crash]
+    assert logged  # records between the second evaluation's checkpoint and the crash
+    # killed at the third evaluation, after the second's checkpoint: resumed from it
+    run_stage(tmp_path / "resumed", stage, crash_at_evaluation=2)
+    assert run_stage(tmp_path / "resumed", stage) == whole
     # killed there, its checkpoints then lost: the stage starts over and logs one attempt
-    destination_sac(tmp_path / "restarted", crash_at_evaluation=2)
-    shutil.rmtree(tmp_path / "restarted" / "stages" / "2_sac" / "checkpoints")
-    assert destination_sac(tmp_path / "restarted") == whole
+    run_stage(tmp_path / "restarted", stage, crash_at_evaluation=2)
+    shutil.rmtree(tmp_path / "restarted" / "stages" / stage / "checkpoints")
+    assert run_stage(tmp_path / "restarted", stage) == whole
