@@ -117,15 +117,25 @@ def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monk
 
 
 def test_gradient_penalty_flattens_the_reward(demos) -> None:
+    """On frozen agent samples (one SAC phase, then none), twenty reward steps with a strong
+    penalty leave the reward's input gradient on the expert's states far below its size without
+    one. (After a few full iterations at lambda 100 the gap is a matter of the trajectory, which
+    differs between CPUs: 0.6 of it on one machine, 0.9 on another.)"""
+
     def input_gradient(learner: MLIRL) -> float:
         obs = torch.from_numpy(demos.observations).reshape(1, -1, 3)
         return float(learner._gradient_penalty(obs, None).mean().detach())
 
-    plain = MLIRL("Pendulum-v1", demos, [0], config()).learn(4)
-    penalized = MLIRL("Pendulum-v1", demos, [0], config(reward_grad_penalty=100.0)).learn(4)
-    history = []
-    penalized.learn(1, log=history.append)
-    assert input_gradient(penalized) < 0.5 * input_gradient(plain)
+    def trained(**options) -> tuple[MLIRL, list[dict]]:
+        learner = MLIRL("Pendulum-v1", demos, [0], config(**options)).learn(1)
+        learner.sac_phase = lambda: None  # the same agent samples at every reward step
+        history = []
+        learner.learn(20, log=history.append)
+        return learner, history
+
+    plain, _ = trained()
+    penalized, history = trained(reward_grad_penalty=1e4)
+    assert input_gradient(penalized) < 0.1 * input_gradient(plain)
     assert history[0]["reward_grad_penalty"][0] > 0
 
 

@@ -443,7 +443,7 @@ class RewardLearner:
             correlation = [
                 step_correlation(true[i].numpy(), learned[i].numpy()) for i in range(self.n)
             ]
-        self.env_steps_per_s = cfg.sac_steps / sac_time
+        self.env_steps_per_s = cfg.sac_steps / max(sac_time, 1e-9)
         return {
             "iteration": self.iteration,
             "env_steps": self.agent.steps,
