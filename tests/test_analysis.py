@@ -200,7 +200,7 @@ def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> No
     assert [r.run for r in repeated] == ["seed0", "seed0"]
 
 
-def test_held_out_seeds_never_merge_with_the_tuning_seeds_of_the_same_setting(tmp_path) -> None:
+def test_seeds_of_different_pools_never_merge_into_one_row_of_the_same_setting(tmp_path) -> None:
     runs = [
         fake_run(
             tmp_path / name,
@@ -214,6 +214,8 @@ def test_held_out_seeds_never_merge_with_the_tuning_seeds_of_the_same_setting(tm
             ("fresh", (200, 201)),
             ("more", (2, 3)),
             ("fresh-more", (202, 203)),
+            ("final", (300, 301)),
+            ("elsewhere", (7, 8)),
         )
     ]
     rows = group([r for folder in runs for r in run_rows(folder)])
@@ -221,6 +223,8 @@ def test_held_out_seeds_never_merge_with_the_tuning_seeds_of_the_same_setting(tm
         ("tuning +1", [0, 1, 2, 3]),
         ("held-out", [100, 101]),
         ("fresh +1", [200, 201, 202, 203]),
+        ("final", [300, 301]),
+        ("elsewhere", [7, 8]),
     ]
 
 

@@ -158,12 +158,11 @@ def run_rows(run_dir: Path) -> list[Row]:
 
 
 def seed_pool(seeds: list[int]) -> str:
-    """'tuning', 'held-out' (the final table's seeds), 'fresh' (the second held-out pool) or
-    'other': pools a table never merges."""
-    from transfer.experiments.config import FRESH_SEEDS, HELD_OUT_SEEDS, TUNING_SEEDS
+    """The named pool (``SEED_POOLS``: 'tuning', 'held-out', 'fresh', 'final') that holds all of
+    ``seeds``, else 'other': pools a table never merges."""
+    from transfer.experiments.config import SEED_POOLS
 
-    pools = (("tuning", TUNING_SEEDS), ("held-out", HELD_OUT_SEEDS), ("fresh", FRESH_SEEDS))
-    for name, pool in pools:
+    for name, pool in SEED_POOLS.items():
         if set(seeds) <= set(pool):
             return name
     return "other"

@@ -20,6 +20,7 @@ from transfer.cli import (
 from transfer.experiments.config import (
     BUDGETS,
     DEFAULT_DEMOS,
+    FINAL_SEEDS,
     FRESH_SEEDS,
     HELD_OUT_SEEDS,
     REFUSED,
@@ -53,8 +54,8 @@ def add_common_arguments(parser: ArgumentParser, kind: str) -> None:
         nargs="+",
         default=list(TUNING_SEEDS),
         help="seeds, trained together as one population (the six tuning seeds by default; "
-        f"the final table's held-out seeds are {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}, a "
-        f"second untouched pool {FRESH_SEEDS[0]}-{FRESH_SEEDS[-1]})",
+        f"the untouched pools for final tables: {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}, "
+        f"{FRESH_SEEDS[0]}-{FRESH_SEEDS[-1]}, {FINAL_SEEDS[0]}-{FINAL_SEEDS[-1]})",
     )
     parser.add_argument(
         "--budget",

@@ -43,6 +43,16 @@ HELD_OUT_SEEDS = (100, 101, 102, 103, 104, 105)
 #: A second held-out pool, untouched, for a default chosen after a run on the first was looked
 #: at (a diagnosis of a held-out run is a look at those seeds: they cannot judge what it chose).
 FRESH_SEEDS = (200, 201, 202, 203, 204, 205)
+#: A third untouched pool, for the final table of the defaults chosen after the first of the
+#: fresh pool's runs: a diagnosis of its seeds 200-201 pointed at the features later chosen.
+FINAL_SEEDS = (300, 301, 302, 303, 304, 305)
+#: Every pool by name: a table never merges rows of different pools.
+SEED_POOLS = {
+    "tuning": TUNING_SEEDS,
+    "held-out": HELD_OUT_SEEDS,
+    "fresh": FRESH_SEEDS,
+    "final": FINAL_SEEDS,
+}
 
 #: The paper's Table 2 (one expert trajectory, Custom-Ant -> Disabled-Ant): each method's true
 #: return in Disabled-Ant per experiment; GAIL and BC have no row there.
