@@ -510,19 +510,26 @@ def test_status_labels_the_learners_evaluated_agent_and_keeps_the_destination_on
     assert last_return(cell) == "3_sac step 10000/150000: 5.0"
 
 
-def test_status_bounds_the_time_the_learner_stage_has_left_by_its_logged_sac_rate(tmp_path) -> None:
+def test_status_bounds_the_time_the_learner_stage_has_left_by_its_recent_sac_rate(tmp_path) -> None:
     from transfer.experiments.sweeps import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()
     schedule = {"irl_iterations": 500, "sac_steps": 2500}
     (cell / "config.json").write_text(json.dumps({"schedule": schedule}))
-    record = {"event": "learner", "method": "ml_irl", "iteration": 320, "agent_true_return": [1.0]}
-    (cell / "metrics.jsonl").write_text(json.dumps({**record, "env_steps_per_s": 125.0}))
-    # 180 iterations x 2,500 steps at 125 steps/s = 3,600 s
+    record = {"event": "learner", "method": "ml_irl", "agent_true_return": [1.0]}
+    # Rates that no window of recent iterations averages to the last one's: 100 iterations
+    # far too slow, 19 at 125 steps/s (20 s each), one slow one at 25 (100 s).
+    rates = [1.0] * 100 + [125.0] * 19 + [25.0]
+    lines = [
+        json.dumps({**record, "iteration": 200 + i + 1, "env_steps_per_s": rate})
+        for i, rate in enumerate(rates)
+    ]
+    (cell / "metrics.jsonl").write_text("\n".join(lines))
+    # the last 20 iterations: (19 x 20 s + 100 s) / 20 = 24 s each; 180 to go: 4,320 s = 1.2 h
     assert (
         last_return(cell)
-        == "ml_irl iteration 320/500: agent 1.0, at least 1.0 h left in this stage (its SAC steps alone)"
+        == "ml_irl iteration 320/500: agent 1.0, at least 1.2 h left in this stage (its SAC steps alone)"
     )
 
 

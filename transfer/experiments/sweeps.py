@@ -23,6 +23,8 @@ import re
 import signal
 import subprocess
 import sys
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,6 +38,7 @@ if TYPE_CHECKING:
 
 EXPERIMENTS = {"reward": "transfer.reward", "data": "transfer.data"}
 EXPERIMENT_KINDS = {"reward": "reward_transfer", "data": "data_transfer"}
+ETA_WINDOW = 20  # learner iterations whose SAC rates the time left is estimated from
 CELL_BUSY = 75  # EX_TEMPFAIL: another driver's worker holds the cell's lock and is running it
 SPEC_KEYS = {"experiments", "budget", "seeds", "population", "set", "grid", "variants"}
 
@@ -455,6 +458,7 @@ def last_return(folder: Path) -> str:
     schedule = saved.get("schedule", {}) if isinstance(saved, dict) else {}
     total = schedule.get("irl_iterations", "?")
     last, destination = "", False  # once a destination SAC evaluates, the learner is done
+    rates: deque[float] = deque(maxlen=ETA_WINDOW)
     for record in read_jsonl(metrics):
         if record.get("event") == "evaluation":
             mean = sum(record["deterministic"]) / len(record["deterministic"])
@@ -467,18 +471,21 @@ def last_return(folder: Path) -> str:
         elif record.get("event") == "learner" and "agent_true_return" in record and not destination:
             returns = record["agent_true_return"]
             last = f"{record['method']} iteration {record['iteration']}/{total}: agent {sum(returns) / len(returns):.1f}"
-            last += stage_eta(record, total, schedule.get("sac_steps"))
+            if record.get("env_steps_per_s"):
+                rates.append(record["env_steps_per_s"])
+            last += stage_eta(record["iteration"], rates, total, schedule.get("sac_steps"))
     return last
 
 
-def stage_eta(record: dict, total: object, sac_steps: object) -> str:
-    """The learner's SAC steps to go at its last logged rate (``env_steps_per_s``, each member's
-    SAC steps per second), as ", at least H h left ...": reward steps, evaluations and checkpoints
-    come on top (about a quarter more in a paper-budget run). Empty when the log lacks a rate."""
-    rate = record.get("env_steps_per_s")
-    if not (isinstance(total, int) and isinstance(sac_steps, int) and rate):
+def stage_eta(iteration: int, rates: Sequence[float], total: object, sac_steps: object) -> str:
+    """The learner's SAC steps to go at its recent rate, as ", at least H h left ...": ``rates``
+    are the last iterations' ``env_steps_per_s`` (each member's SAC steps per second), averaged
+    as times per iteration so that one slow iteration (a checkpoint, a busy core) does not swing
+    it; reward steps, evaluations and checkpoints come on top. Empty when the log has no rate."""
+    if not (isinstance(total, int) and isinstance(sac_steps, int) and rates):
         return ""
-    hours = (total - record["iteration"]) * sac_steps / rate / 3600
+    seconds = sum(sac_steps / rate for rate in rates) / len(rates)
+    hours = (total - iteration) * seconds / 3600
     return f", at least {hours:.1f} h left in this stage (its SAC steps alone)" if hours > 0 else ""
 
 
