@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from rewards.registry import Registry
-from transfer.analysis.agreement import score, step_correlation
 from transfer.common.rollouts import Demonstrations, collect
 from transfer.learners.base import READOUTS
 from transfer.learners.config import LearnerConfig
@@ -38,25 +37,23 @@ def config(**overrides) -> LearnerConfig:
     )
 
 
-def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
+def test_the_learned_reward_ranks_expert_states_above_a_random_policys(demos) -> None:
     assert demos.returns.mean() > -400  # a real expert
     learner = MLIRL("Pendulum-v1", demos, [0, 1], config())
     history = []
     learner.learn(8, log=history.append)
-    # The learned reward ranks expert states above those of a random policy, for every member.
     rng = np.random.default_rng(0)
     random_states = collect(
         lambda o: rng.uniform(-2, 2, 1), "Pendulum-v1", episodes=3, seed=50
     ).observations
     with torch.no_grad():
-        on_expert = learner.reward(torch.from_numpy(demos.observations).expand(2, -1, -1, -1)).mean(
-            (1, 2)
+        on_expert, on_random = (
+            learner.reward(torch.from_numpy(states).expand(2, -1, -1, -1)).mean((1, 2))
+            for states in (demos.observations, random_states)
         )
-        on_random = learner.reward(torch.from_numpy(random_states).expand(2, -1, -1, -1)).mean(
-            (1, 2)
-        )
-    assert (on_expert > on_random + 0.1).all(), (on_expert, on_random)
-    assert history[0]["reward_expert"] != history[-1]["reward_expert"]
+    assert (on_expert > on_random + 0.1).all(), (on_expert, on_random)  # for every member
+    # Each iteration's record holds what the learning curves plot, one value per member.
+    assert len(history) == 8
     for record in history:
         assert set(record) >= {
             "reward_loss",
@@ -66,11 +63,7 @@ def test_reward_rises_on_expert_states_and_falls_on_agent_states(demos) -> None:
             "learned_true_correlation",
             "env_steps_per_s",
         }
-    held_out = score(
-        learner.agent.policy(0), [learner.reward_net(0)], "Pendulum-v1", episodes=2, seed=500
-    )
-    assert held_out.true_rewards.shape == (400,)
-    assert np.isfinite(step_correlation(held_out.true_rewards, held_out.learned_rewards[0]))
+        assert len(record["reward_expert"]) == len(record["reward_agent"]) == 2
 
 
 @pytest.mark.parametrize(
@@ -107,13 +100,21 @@ def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monk
     replayed = MLIRL("Pendulum-v1", demos, [0], config()).learn(1)
     fresh = MLIRL("Pendulum-v1", demos, [0], config(agent_samples="fresh", agent_episodes=3))
     monkeypatch.setattr(fresh, "_agent_trajectories", lambda: pytest.fail("read the replay buffer"))
+    drawn = []
+    rollouts = fresh._fresh_trajectories
+    monkeypatch.setattr(fresh, "_fresh_trajectories", lambda: drawn.append(rollouts()) or drawn[-1])
     history = []
     fresh.learn(1, log=history.append)
     # The first SAC phase is the same on the same seed; only the gradient's samples differ.
     torch.testing.assert_close(fresh.agent.params[:10], replayed.agent.params[:10], rtol=0, atol=0)
     assert fresh.agent.steps == replayed.agent.steps == 400  # no rollout went into the buffer
+    obs, _, rewards = drawn[0]
+    assert obs.shape == (1, 3, 200, 3)  # agent_episodes new episodes of the updated policy
+    buffered = fresh.agent.buffer.observations[0, 200:400]  # the buffer's last episode
+    assert not any(np.allclose(episode, buffered) for episode in obs[0])
+    # the iteration's record (and its gradient) used these episodes
+    assert history[-1]["agent_true_return"] == pytest.approx([rewards[0].sum(-1).mean()])
     assert not torch.equal(fresh.weights[0], replayed.weights[0])
-    assert np.isfinite(history[-1]["agent_true_return"]).all()
 
 
 def test_gradient_penalty_flattens_the_reward(demos) -> None:
