@@ -310,8 +310,11 @@ def test_every_reward_round_trips_through_the_registry(name, demos, tmp_path) ->
     ref = learner.export(registry, f"{name}-reward", member=1).ref
     loaded = registry.load(ref)
     assert loaded.metadata["algorithm"] == name
-    obs = torch.from_numpy(demos.observations[0]).float()
-    torch.testing.assert_close(loaded.net(obs), learner.exported_net(1)(obs))
+    obs = torch.from_numpy(demos.observations[0]).float()  # (T, obs_dim)
+    with torch.no_grad():
+        members = learner.reward(obs.expand(2, -1, -1))  # (2, T): the population's own rewards
+    torch.testing.assert_close(loaded.net(obs), members[1])  # the member asked for
+    assert not torch.allclose(loaded.net(obs), members[0])
 
 
 def test_every_method_is_named_once_for_the_command_line_and_the_reports() -> None:
