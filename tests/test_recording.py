@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -298,10 +297,22 @@ def test_rerun_mcap_convert_draws_the_robot_and_plots_on_the_recordings_clock(
             if "message_log_time" in b.schema.names
         ]
     )
-    assert abs(times[0] / 1e9 - time.time()) < 3600 and np.all(np.diff(times) == 50_000_000)
+    with path.open("rb") as stream:
+        recorded = [
+            message.log_time
+            for _, channel, message in make_reader(stream).iter_messages()
+            if channel.topic == "/reward/true"
+        ]
+    assert len(recorded) == EPISODES * STEPS and times.tolist() == recorded
+    assert recorded[0] > 10**18 and np.all(np.diff(times) == 50_000_000)  # ns since 1970: past 2001
 
 
-def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> None:
+def test_heatmap_command_logs_each_rewards_standardized_values_on_labelled_grids(
+    tmp_path, monkeypatch
+) -> None:
+    from envs.ant import state_reward
+    from transfer.recording.heatmaps import Slices, net_reward, standardize
+
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", str(tmp_path / "registry"))
     spec = RewardSpec(inputs="state", obs_dim=111, act_dim=8, hidden=(16, 16))
     Registry().save(
@@ -349,11 +360,18 @@ def test_heatmap_command_logs_learned_and_true_grids(tmp_path, monkeypatch) -> N
         assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     entities = chunks(rrd)
     demos = load_demos(str(DEFAULT_DEMOS))
+    rewards = {"learned": net_reward(Registry().load("ant_reward@1").net), "true": state_reward}
     for pair in ("torso_vx__torso_vy", "torso_z__torso_vx"):
         x, y = (OBSERVATION_NAMES.index(n) for n in pair.split("__"))
+        (grid,) = Slices.around(demos.observations, [pair.split("__")], size=20).states
         for kind in ("learned", "true"):
             root = f"/heatmaps/{pair}/{kind}"
-            assert "DepthImage:buffer" in entities[root][0].schema.names
+            # each pixel is that reward at that grid state, standardized, y growing upward
+            (buffer,) = column(entities[root], "DepthImage:buffer")[0]
+            image = np.frombuffer(bytes(buffer), np.float32).reshape(20, 20)
+            want = standardize(rewards[kind](grid))[::-1]
+            np.testing.assert_allclose(image, want, atol=1e-5)
+            assert image.std() > 0.5  # a real picture, not a constant
             # feature values on both axes: x ticks left to right, then y ticks top to bottom
             ticks = [
                 float(v)
