@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -126,53 +124,70 @@ def test_damaged_metadata_fails_with_a_clear_error(tmp_path) -> None:
     )
 
 
-SAVE_FOREVER = """
-import sys
+SAVE_TWICE_THEN_DIE = """
+import os, signal, sys
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry
-registry = Registry(sys.argv[1])
-net = RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1, hidden=(256, 256)))
-print("ready", flush=True)
-for _ in range(10_000):
-    registry.save("busy", net, algorithm="test", config={}, source_env={"id": "x", "observation_shape": [3], "action_shape": [1]})
+registry, point = Registry(sys.argv[1]), sys.argv[2]
+source = {"id": "x", "observation_shape": [3], "action_shape": [1]}
+def save(seed):
+    net = RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1, hidden=(16, 16)), seed=seed)
+    registry.save("busy", net, algorithm="test", config={}, source_env=source)
+save(1), save(2)
+die = lambda *args: os.kill(os.getpid(), signal.SIGKILL)
+replace, calls = os.replace, []
+def dying_replace(*args):  # the first os.replace of a save puts its weights in place, the second its metadata
+    calls.append(args)
+    return die() if len(calls) == {"weights": 1, "metadata": 2}.get(point) else replace(*args)
+os.replace = dying_replace
+if point == "publish":
+    os.rename = die  # the staging folder, complete, renamed to its version
+save(3)
 """
 
 
-def test_a_kill_mid_write_leaves_only_complete_versions(tmp_path) -> None:
-    process = subprocess.Popen(
-        [sys.executable, "-c", SAVE_FOREVER, str(tmp_path)], stdout=subprocess.PIPE, text=True
+@pytest.mark.parametrize("point", ["weights", "metadata", "publish"])
+def test_a_save_killed_at_any_step_leaves_only_complete_versions(tmp_path, point) -> None:
+    died = subprocess.run(
+        [sys.executable, "-c", SAVE_TWICE_THEN_DIE, str(tmp_path), point], capture_output=True
     )
-    assert process.stdout.readline().strip() == "ready"
-    time.sleep(1.0)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
+    assert died.returncode == -signal.SIGKILL, died.stderr
+    assert list((tmp_path / "busy").glob(".staging-*"))  # the interrupted save left its debris
     registry = Registry(tmp_path)
-    versions = registry.versions("busy")
-    assert len(versions) > 2
-    assert versions == list(range(1, len(versions) + 1))
-    for version in versions:  # every visible version is whole
-        registry.load(f"busy@{version}")
+    assert registry.versions("busy") == [1, 2] and registry.names() == ["busy"]
+    obs = torch.randn(5, 3)
+    for version, seed in ((1, 1), (2, 2)):  # every visible version is whole and its own
+        torch.testing.assert_close(registry.load(f"busy@{version}").net(obs), net(seed)(obs))
+    assert save(registry, name="busy", seed=3).version == 3  # the debris blocks no later save
 
 
-def _save_many(root: str, count: int, queue) -> None:
+def _save_many(root: str, worker: int, count: int, barrier, queue) -> None:
     registry = Registry(root)
-    queue.put([save(registry, name="shared", seed=i).version for i in range(count)])
+    barrier.wait(timeout=120)  # both workers imported and ready: their saves overlap
+    seeds = [100 * worker + i for i in range(count)]
+    queue.put([(save(registry, name="shared", seed=s).version, s) for s in seeds])
 
 
-def test_two_processes_saving_at_once_get_distinct_versions(tmp_path) -> None:
+def test_two_processes_saving_at_once_get_distinct_versions_each_holding_its_own_save(
+    tmp_path,
+) -> None:
     context = multiprocessing.get_context("spawn")
-    queue = context.Queue()
+    queue, barrier = context.Queue(), context.Barrier(2)
     workers = [
-        context.Process(target=_save_many, args=(str(tmp_path), 15, queue)) for _ in range(2)
+        context.Process(target=_save_many, args=(str(tmp_path), k, 15, barrier, queue))
+        for k in range(2)
     ]
     for worker in workers:
         worker.start()
-    got = [queue.get(timeout=120) for _ in workers]
+    got = [pair for _ in workers for pair in queue.get(timeout=180)]
     for worker in workers:
         worker.join(timeout=60)
         assert worker.exitcode == 0
-    assert sorted(got[0] + got[1]) == list(range(1, 31))
-    assert Registry(tmp_path).versions("shared") == list(range(1, 31))
+    registry = Registry(tmp_path)
+    assert sorted(v for v, _ in got) == registry.versions("shared") == list(range(1, 31))
+    obs = torch.randn(5, 3)
+    for version, seed in got:
+        torch.testing.assert_close(registry.load(f"shared@{version}").net(obs), net(seed)(obs))
 
 
 def test_command_line_list_show_export_import(tmp_path) -> None:
