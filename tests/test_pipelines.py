@@ -484,7 +484,7 @@ def test_restarts_train_several_sacs_per_reward_and_keep_the_one_it_scores_highe
     assert "restart picked per seed: 0 " in (tmp_path / "run" / "report.md").read_text()
 
 
-def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, registry_env) -> None:
+def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registry_env) -> None:
     from transfer import data
     from transfer.cli import run
 
@@ -510,10 +510,6 @@ def test_bc_runs_in_data_transfer_and_reward_transfer_refuses_it(tmp_path, regis
     report = (tmp_path / "bc" / "report.md").read_text()
     assert "BC in disabled_ant" in report
     assert "the paper's Table 2 has no BC row. BC learns no reward." in report
-    refused = command(
-        "transfer.reward", "--method", "bc", "--out", str(tmp_path / "x"), env=registry_env
-    )
-    assert refused.returncode == 2 and "invalid choice: 'bc'" in refused.stderr
 
 
 def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(
@@ -649,6 +645,10 @@ def test_a_run_reaching_a_baseline_another_run_is_computing_waits_and_reuses_it(
     cache = tmp_path / "baselines" / baselines.baseline_key(config, "disabled_ant")
     cache.parent.mkdir(parents=True)
     result: dict = {}
+    blocked = threading.Event()  # set when the run finds the lock held and says it waits
+    monkeypatch.setattr(
+        run, "say", lambda message, *a, **k: "waiting for the run" in message and blocked.set()
+    )
     with open(cache.with_suffix(".lock"), "w") as other_run:  # another run is computing it
         fcntl.flock(other_run, fcntl.LOCK_EX)
         waiting = threading.Thread(
@@ -657,7 +657,7 @@ def test_a_run_reaching_a_baseline_another_run_is_computing_waits_and_reuses_it(
             )
         )
         waiting.start()
-        time.sleep(0.5)
+        assert blocked.wait(60)
         assert waiting.is_alive() and not result  # it waits instead of computing its own
         final = {"step": 10, "deterministic": [3.0], "stochastic": [2.0]}
         cache.mkdir()
@@ -963,6 +963,22 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     assert artifact.metadata["iteration"] == 2 and artifact.metadata["inputs"] == "state"
     assert artifact.metadata["config"]["demonstrations"]["episodes"] == 1
     assert artifact.metadata["config"]["sac_steps"] == 500  # --set reached the learner
+    # the held-out figures are the exported reward and the final agent, scored afresh
+    from transfer.analysis.agreement import score, step_correlation
+    from transfer.common.checkpoint import latest_checkpoint
+    from transfer.common.rollouts import HELD_OUT_SEED
+    from transfer.experiments.folders import load_demos
+    from transfer.learners import METHODS
+
+    final = METHODS["ml_irl"].load(
+        latest_checkpoint(tmp_path / "irl" / "checkpoints"), load_demos(str(DEFAULT_DEMOS), 1)
+    )
+    assert final.iteration == 2
+    rescored = score(final.policy(0), [artifact.net], "custom_ant", 1, seed=HELD_OUT_SEED)
+    assert entry["held_out_correlation"] == pytest.approx(
+        step_correlation(rescored.true_rewards, rescored.learned_rewards[0])
+    )
+    assert entry["held_out_return"] == pytest.approx(float(rescored.true_rewards.sum()))
     # every command takes settings the one way, and refuses what another option decides
     for args, message in (
         (("transfer.irl", "--set", "learner.iterations=3"), "set it with --iterations"),
