@@ -194,9 +194,23 @@ def test_bad_input_on_the_command_lines_is_one_line_exit_2() -> None:
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
 
 
-def test_demo_command_runs_an_episode() -> None:
+def test_demo_command_prints_a_seeded_random_episodes_return_and_its_terms() -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "envs", "--env", "disabled_ant"], capture_output=True, text=True
+        [sys.executable, "-m", "envs", "--env", "disabled_ant", "--seed", "3"],
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 0, result.stderr
-    assert "episode 0: 500 steps, return" in result.stdout
+    env = envs.make("disabled_ant")
+    env.action_space.seed(3)
+    env.reset(seed=3)
+    total, terms = 0.0, {}
+    for _ in range(500):
+        _, reward, _, _, info = env.step(env.action_space.sample())
+        total += float(reward)
+        for key in (k for k in info if k.startswith("reward_")):
+            terms[key] = terms.get(key, 0.0) + info[key]
+    line = result.stdout.splitlines()[0]
+    assert line.startswith(f"episode 0: 500 steps, return {total:.2f} ")
+    printed = dict(item.split("=") for item in line.split()[6:])
+    assert printed == {k: f"{v:.2f}" for k, v in terms.items()} and len(printed) >= 3

@@ -564,9 +564,8 @@ def test_a_committed_spec_still_describes_the_sweep_its_committed_folder_ran(spe
     text = spec.read_text()
     folders = re.findall(rf"transfer\.sweep run sweeps/{re.escape(spec.name)} --out (\S+)", text)
     assert folders, "the spec's header gives its own run command"
-    for folder in folders:
-        recorded = ROOT / folder / "sweep.json"
-        if recorded.exists():  # a sweep not yet run (or not committed) has none
-            assert (
-                asdict(parse_spec(tomllib.loads(text))) == json.loads(recorded.read_text())["sweep"]
-            )
+    recorded = [ROOT / f / "sweep.json" for f in folders if (ROOT / f / "sweep.json").exists()]
+    if not recorded:  # a sweep not yet run (or not committed) has none
+        pytest.skip(f"{spec.name}: no committed folder yet")
+    for path in recorded:
+        assert asdict(parse_spec(tomllib.loads(text))) == json.loads(path.read_text())["sweep"]
