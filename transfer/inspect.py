@@ -11,7 +11,7 @@ reward over the 111 named observation entries, grouped by body part and leg
 (``--member``): per destination policy, its episodes on a ``step`` timeline with the learned and
 the true reward (both standardized over all the states played), their disagreement and each body
 part's contribution to the learned reward, and heatmaps of both rewards on the two observation
-entries that carry most of the disagreement (not the torso velocities, where the two agree).
+entries with the largest shares of the disagreement (of those the played states vary).
 """
 
 from __future__ import annotations
