@@ -92,7 +92,11 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
     headline = results["results"][results["headline"]]["deterministic"]
     assert f"**{headline['ratio']:.2f} of the ground truth**" in report.splitlines()[2]
     assert "| deterministic |" in report and "| stochastic |" in report and "paper ratio" in report
-    assert "no interval (2 seeds)" in report and "the torso's state only (11 entries" in report
+    features = {
+        "ml_irl": "the torso's linear velocity only (3 entries",
+        "airl": "the torso's state only (11 entries",
+    }
+    assert "no interval (2 seeds)" in report and features[method] in report  # its default's words
     paper = {"reward_transfer": {"ml_irl": "0.59 for ML-IRL", "airl": "0.41 for AIRL"}}
     paper["data_transfer"] = {"ml_irl": "0.69 for ML-IRL", "airl": "-0.02 for AIRL"}
     assert f"the paper reports {paper[kind][method]}" in report.splitlines()[2]  # its own row
@@ -219,11 +223,17 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     for chunk in rr.chunk.RrdReader(copy / "inspect.rrd").stream():
         entities.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
     for stage in ("sac_learned_reward", "sac_true_reward"):
+        # a series per body part the reward reads: the default reward reads the torso's linear
+        # velocity (part 01) and not its height and orientation (part 00)
+        parts = sorted(
+            e for e in entities if e.startswith(f"/policies/{stage}/disagreement/parts/")
+        )
+        assert [part.rsplit("/", 1)[1] for part in parts] == ["01"]
         for series in (
             "rewards/learned",
             "rewards/true",
             "disagreement/total",
-            "disagreement/parts/00",
+            "disagreement/parts/01",
         ):
             values = [
                 v
@@ -694,7 +704,7 @@ def test_a_run_killed_before_publishing_its_baseline_publishes_it_when_resumed(t
 def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     from transfer import data
     from transfer.experiments.cli import resolve
-    from transfer.experiments.config import config_from_json
+    from transfer.experiments.config import config_from_json, default_config
 
     args = data.build_parser().parse_args(
         [
@@ -708,7 +718,14 @@ def test_schedule_overrides_reach_the_learner(tmp_path) -> None:
     )
     config, run_dir = resolve(args, "data_transfer")
     assert (config.learner.iterations, config.learner.sac_steps) == (7, 5000)
-    assert config.learner.obs_indices == TORSO_INDICES  # the ants' default: the root body's state
+    # ML-IRL's default between the ants: the root body's linear velocity; the other methods'
+    # rewards read the root body's whole state
+    assert config.learner.obs_indices == FEATURE_SETS["torso_linear_velocity"]
+    for method in ("f_irl", "airl", "iq_learn", "gail", "bc"):
+        assert (
+            default_config("data_transfer", "quick", method=method).learner.obs_indices
+            == TORSO_INDICES
+        )
     assert config.demo_episodes == 1  # the paper's single expert trajectory
     saved = config_from_json(json.loads((run_dir / "config.json").read_text()))
     assert (saved.learner.iterations, saved.schedule.irl_iterations) == (7, 7)

@@ -189,7 +189,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         "--seeds",
         "0",
         "--grid",
-        "learner.obs_indices=all,torso",
+        "learner.obs_indices=all,torso_linear_velocity",
         "--out",
         str(tmp_path / "sweep"),
         "--address",
@@ -203,7 +203,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     cells = json.loads((folder / "sweep.json").read_text())["cells"]
     assert [c["name"] for c in cells] == [
         "data-obs_indices=all-seed0",
-        "data-obs_indices=torso-seed0",
+        "data-obs_indices=torso_linear_velocity-seed0",
     ]
     for cell in cells:
         run_dir = folder / "cells" / cell["name"]
@@ -214,7 +214,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         ).is_file()
         assert not list(run_dir.glob("stages/*/checkpoints")) and not list(run_dir.rglob("*.mcap"))
     report = (folder / "report.md").read_text()
-    assert "`learner.obs_indices=all`" in report and "`defaults`" in report  # torso: the default
+    assert "`learner.obs_indices=all`" in report and "`defaults`" in report  # ML-IRL's default
     # the change against the defaults, paired on seed 0 (one seed: no interval)
     assert "| data transfer | smoke | `learner.obs_indices=all` | ML-IRL agent | 0 |" in report
     assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
@@ -231,7 +231,7 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
         "--seeds",
         "0",
         "--grid",
-        "learner.obs_indices=all,torso",
+        "learner.obs_indices=all,torso_linear_velocity",
         "--out",
         str(folder),
         "--address",

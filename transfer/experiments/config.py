@@ -240,10 +240,15 @@ def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
     if config.method not in METHODS:
         raise ConfigError(f"method {config.method!r}: one of {', '.join(METHODS)}")
     if {envs.resolve_env_id(config.src), envs.resolve_env_id(config.dst)} <= ANTS:
-        # The reward reads the root body's state: on the tuning seeds it transfers far better
-        # than one of all 111 entries, which pays for the healthy legs' motion (README, Table 2).
+        # A reward of the root body's state: for ML-IRL it transferred far better than one of
+        # all 111 entries, which pays for the healthy legs' motion (README, Table 2); the other
+        # methods keep it.
         config.learner.obs_indices = TORSO_INDICES
         if config.method == "ml_irl":
+            # ML-IRL's reward reads only where the body goes, its linear velocity: its rewards
+            # of the whole torso state paid the rocking and turning, which a changed body does
+            # differently, and failed on some seeds (README, Table 2: the rule that chose it).
+            config.learner.obs_indices = FEATURE_SETS["torso_linear_velocity"]
             # ML-IRL's loss is linear in r, so where the expert is out of the agent's reach
             # (data transfer) the reward sharpens without bound: a clamp it reaches flattens it
             # on the expert's states and the agents collapse; a gradient penalty bounds it
