@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from figures import drawn_pixels
 
 from envs.ant import TORSO_INDICES
 from transfer.analysis.stats import ratio_summary
@@ -505,7 +506,12 @@ def test_learning_curves_keep_the_last_record_of_a_resumed_iteration(tmp_path) -
     bare = {"bc": [{"iteration": 1, "bc_loss": [0.5, 0.4]}]}  # a policy-only learner's records
     assert markdown_at(bare, [1]) == "Learner `bc`: none of these logged."
     plot_learning(tmp_path / "l.png", {"run": stages["1_ml_irl_source"]}, {"run": [7, 8]})
-    assert (tmp_path / "l.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert min(drawn_pixels(tmp_path / "l.png", c) for c in ("C0", "C1")) > 100  # seeds 7, 8
+    # a run of one member draws one line, in the first seed's colour only
+    one = [{"iteration": i, "agent_true_return": [float(i)]} for i in (1, 2, 3)]
+    plot_learning(tmp_path / "one.png", {"run": one}, {"run": [7]})
+    assert drawn_pixels(tmp_path / "one.png", "C0") > 100
+    assert drawn_pixels(tmp_path / "one.png", "C1") == 0
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "metrics.jsonl").write_text(json.dumps({"event": "train"}) + "\n")
     with pytest.raises(LearningError, match="no learner iterations"):

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
+from figures import drawn_pixels
 
 from envs.ant import FEATURE_SETS, TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
@@ -106,9 +107,11 @@ def check_run_folder(run_dir: Path, kind: str, stages: list[str], method: str = 
             source["env"] == "transfer/CustomAnt-v0" and len(source["final"]["deterministic"]) == 2
         )
         assert "transfer/CustomAnt-v0 itself" in report and "of the expert's return" in report
-    assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the curves draw the ground truth (C0) and the method's read-out (C1); the learner's
+    # figure a line per seed (C0, C1)
+    assert min(drawn_pixels(run_dir / "curves.png", c) for c in ("C0", "C1")) > 100
     if '"event": "learner"' in (run_dir / "metrics.jsonl").read_text():
-        assert (run_dir / "learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert min(drawn_pixels(run_dir / "learning.png", c) for c in ("C0", "C1")) > 100
         assert (
             "| seed | reward gap: expert - agent states | expert states on the reward's clamp |"
             in report

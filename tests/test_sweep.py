@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from figures import drawn_pixels
 
 from transfer.experiments.sweeps import SweepError, parse_spec
 from transfer.experiments.sweeps import status as sweep_status
@@ -217,7 +218,8 @@ def test_two_cell_sweep_runs_on_ray_and_reports_one_row_per_setting(
     assert "`learner.obs_indices=all`" in report and "`defaults`" in report  # ML-IRL's default
     # the change against the defaults, paired on seed 0 (one seed: no interval)
     assert "| data transfer | smoke | `learner.obs_indices=all` | ML-IRL agent | 0 |" in report
-    assert (folder / "report.png").read_bytes()[:4] == b"\x89PNG"
+    # the figure: a mean with its interval for each row, in the row's colour
+    assert min(drawn_pixels(folder / "report.png", c) for c in ("C0", "C1")) > 20
     status = sweep("status", str(folder), env=registry_env)
     assert status.stdout.startswith("2 done, 0 running") and "of the ground truth" in status.stdout
     # The rewards went to the registry this shell names, although the Ray workers were started elsewhere.
