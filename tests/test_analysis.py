@@ -152,6 +152,52 @@ def test_table_rows_name_what_a_run_changed_and_every_read_out(tmp_path) -> None
     assert first.kendall_tau == pytest.approx(0.75) and oracle.kendall_tau is None
 
 
+def test_matched_steps_reads_the_learner_agent_at_the_ground_truths_env_steps(tmp_path) -> None:
+    data = fake_run(
+        tmp_path / "data",
+        "data_transfer",
+        {"1_ml_irl_destination": [500, 450, 600], "2_sac_true_reward": [400, 350, 400]},
+    )
+    truth = data / "stages" / "2_sac_true_reward" / "done.json"
+    done = json.loads(truth.read_text())
+    done["final"]["step"] = 150
+    truth.write_text(json.dumps(done))
+    learner = data / "stages" / "1_ml_irl_destination" / "done.json"
+    done = json.loads(learner.read_text())
+    done["curve"] = [
+        {"step": step, "deterministic": [step, 2 * step, 3 * step], "stochastic": [0, 0, 0]}
+        for step in (50, 100, 200, 250)
+    ]  # no point at 150: the last one before it
+    learner.write_text(json.dumps(done))
+    assert [r.readout for r in run_rows(data)] == ["ML-IRL agent"]  # only when asked
+    agent, early = run_rows(data, matched=True)
+    assert early.readout == "ML-IRL agent at the ground truth's env steps (curve evaluation)"
+    assert early.summary.method == [100, 200, 300] and early.summary.ground_truth == [400, 350, 400]
+    assert agent.summary.method == [500, 450, 600] and early.kendall_tau is None
+    printed = subprocess.run(
+        [sys.executable, "-m", "transfer.table", str(data), "--matched-steps"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "env steps (curve evaluation) | 0,1,2 | 200.0 +- 81.6 |" in printed
+    done["curve"] = [{"step": 200, "deterministic": [1, 1, 1], "stochastic": [1, 1, 1]}]
+    learner.write_text(json.dumps(done))
+    assert len(run_rows(data, matched=True)) == 1  # no point that early: no row
+    reward = fake_run(
+        tmp_path / "reward",
+        "reward_transfer",
+        {"2_sac_learned_reward": [300, 350, 100], "3_sac_true_reward": [400, 350, 400]},
+    )
+    for stage in ("2_sac_learned_reward", "3_sac_true_reward"):
+        path = reward / "stages" / stage / "done.json"
+        done = json.loads(path.read_text())
+        done["curve"] = [{"step": 100, "deterministic": [1, 1, 1], "stochastic": [1, 1, 1]}]
+        done["final"]["step"] = 150
+        path.write_text(json.dumps(done))
+    assert len(run_rows(reward, matched=True)) == 1  # the destination SAC's steps match already
+
+
 def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
     fake_run(tmp_path / "half", "reward_transfer", {"2_sac_learned_reward": [1, 2, 3]})
     finals = {"2_sac_learned_reward": [1, 2, 3], "3_sac_true_reward": [4, 5, 6]}

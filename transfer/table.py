@@ -6,6 +6,8 @@ the settings in which each run differs from today's defaults; runs that differ o
 (one run per seed, as sweeps make them) are merged into one row; repeats of a seed stay apart. ``--out`` also writes it to a file
 and ``--json`` writes the rows as JSON. This is how the README's tables are made.
 
+``--matched-steps`` adds a data transfer's learner agent at the ground truth's env steps, read
+from its evaluation curve (a labelled row: the headline agent trains on five times the steps).
 ``--budgets`` adds how well the ``quick`` budget predicts the ``paper`` one: for every setting run
 at both, on the seeds they share, the per-seed ratios side by side, their mean difference with a
 bootstrap interval, and the rank correlation over seeds. ``--versus defaults`` pairs every
@@ -51,6 +53,12 @@ def build_parser() -> ArgumentParser:
         "--per-run",
         action="store_true",
         help="one row per run folder (default: runs that differ only in their seeds are merged)",
+    )
+    parser.add_argument(
+        "--matched-steps",
+        action="store_true",
+        help="also read out each data transfer's learner agent at the ground truth's env steps "
+        "(its evaluation curve there: schedule.curve_episodes episodes), a row of its own",
     )
     parser.add_argument(
         "--budgets",
@@ -101,7 +109,7 @@ def main(args) -> int:
     rows, learning, seeds, at = [], {}, {}, []
     for folder in args.runs:
         try:
-            rows += run_rows(folder)
+            rows += run_rows(folder, args.matched_steps)
             if args.learning_at:
                 at.append(
                     f"`{folder}`\n\n" + markdown_at(learner_records(folder), args.learning_at)

@@ -20,7 +20,7 @@ from envs.ant import FEATURE_SETS
 from rewards import storage
 from transfer.analysis.stats import RatioSummary, paired_ratios, ratio_summary
 from transfer.errors import TransferError
-from transfer.methods import readouts
+from transfer.methods import METHOD_LABELS, readouts
 
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
 #: Settings that change how a run is observed or computed, or add a labelled read-out (its own
@@ -102,8 +102,27 @@ def changes(config: dict[str, Any]) -> str:
     return " ".join(differ) or "defaults"
 
 
-def run_rows(run_dir: Path) -> list[Row]:
-    """Every read-out of one finished run folder."""
+def matched_label(method: str) -> str:
+    """The label of a data transfer's learner agent read out at the ground truth's env steps."""
+    return f"{METHOD_LABELS[method]} agent at the ground truth's env steps (curve evaluation)"
+
+
+def matched_steps(learner: Path, truth: Path) -> list[float] | None:
+    """The learner agent's true returns per seed at the ground-truth SAC's env steps: its
+    evaluation curve's last point at or before the ground truth's final step (a data transfer's
+    agent trains for ``iterations x sac_steps`` env steps, e.g. 1.25M at the paper budget, the
+    ground truth for its own 250k, so its final ratio mixes the reward's quality with five times
+    the experience). The curve's points are deterministic evaluations on the final one's seeds
+    but of ``schedule.curve_episodes`` episodes (not ``eval_episodes``); None without a point."""
+    steps = storage.read_json(truth / "done.json")["final"]["step"]
+    curve = storage.read_json(learner / "done.json").get("curve") or []
+    points = [p for p in curve if p["step"] <= steps]
+    return points[-1]["deterministic"] if points else None
+
+
+def run_rows(run_dir: Path, matched: bool = False) -> list[Row]:
+    """Every read-out of one finished run folder; with ``matched``, a data transfer's learner
+    agent at the ground truth's env steps too (``matched_steps``), a labelled row of its own."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.json").is_file():
         raise TableError(f"{run_dir}: not a run folder (no config.json)")
@@ -140,18 +159,28 @@ def run_rows(run_dir: Path) -> list[Row]:
         # transfer.agreement scores the headline's rewards: every data-transfer read-out's,
         # only the first read-out's of a reward transfer
         scored = taus and stage != "closest" and (config["kind"] == "data_transfer" or number == 0)
-        rows.append(
-            Row(
-                run=run_dir.name,
-                kind=config["kind"],
-                budget=config["budget"],
-                changes=changes(config),
-                readout=label,
-                summary=ratio_summary(config["seeds"], final, ground_truth),
-                kendall_tau=float(np.mean(taus)) if scored else None,
-                commit=commit,
-            )
+        row = Row(
+            run=run_dir.name,
+            kind=config["kind"],
+            budget=config["budget"],
+            changes=changes(config),
+            readout=label,
+            summary=ratio_summary(config["seeds"], final, ground_truth),
+            kendall_tau=float(np.mean(taus)) if scored else None,
+            commit=commit,
         )
+        rows.append(row)
+        if matched and stage == f"{config['method']}_destination":
+            early = matched_steps(stages[stage], truth)
+            if early is not None:
+                rows.append(
+                    dataclasses.replace(
+                        row,
+                        readout=matched_label(config["method"]),
+                        summary=ratio_summary(config["seeds"], early, ground_truth),
+                        kendall_tau=None,
+                    )
+                )
     if not rows:
         raise TableError(f"{run_dir}: no finished read-out stage")
     return rows
