@@ -39,7 +39,7 @@ class RewardSpec:
     obs_indices: tuple[int, ...] | None = None
     """observation entries the reward reads (None: all)"""
     hidden: tuple[int, ...] = (128, 128)
-    """hidden layer sizes (ReLU)"""
+    """hidden layer sizes (ReLU); () for a reward linear in its inputs"""
     clamp: float | None = 10.0
     """outputs are clamped to [-clamp, clamp] (None: unbounded)"""
     obs_mean: tuple[float, ...] | None = None

@@ -308,6 +308,25 @@ def test_exported_reward_equals_the_learned_one(demos, tmp_path, inputs: str) ->
     torch.testing.assert_close(got, expected.detach(), rtol=1e-6, atol=1e-6)
 
 
+def test_a_reward_without_hidden_layers_is_affine_in_its_inputs_and_exports_as_such(
+    demos, tmp_path
+) -> None:
+    learner = MLIRL("Pendulum-v1", demos, [0], config(reward_hidden=(), reward_clamp=None))
+    learner.learn(2)
+    (weight,) = learner.weights
+    assert weight.shape == (1, 3, 1)  # one layer, straight from the 3 entries to the output
+    x, y = torch.randn(2, 1, 50, 3)
+    with torch.no_grad():
+        mixed = learner.reward(0.3 * x + 0.7 * y)
+        torch.testing.assert_close(mixed, 0.3 * learner.reward(x) + 0.7 * learner.reward(y))
+    # its input gradient is its weight vector everywhere, so the penalty is ||w||^2
+    penalty = learner._gradient_penalty(x, None).detach()
+    torch.testing.assert_close(penalty, weight.detach().square().sum().reshape(1))
+    loaded = Registry(tmp_path).load(learner.export(Registry(tmp_path), "linear", member=0).ref)
+    assert loaded.net.spec.hidden == ()
+    torch.testing.assert_close(loaded.net(x[0]), learner.reward(x)[0].detach())
+
+
 def test_mismatched_demonstrations_are_refused(demos) -> None:
     with pytest.raises(ValueError, match="200-step episodes"):
         MLIRL("custom_ant", demos, [0], config(sac_steps=500, agent_episodes=1))

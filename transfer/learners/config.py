@@ -30,7 +30,9 @@ class LearnerConfig:
     reward_inputs: str = "state"
     """'state' for r(s), 'state_action' for r(s, a)"""
     reward_hidden: tuple[int, ...] = (128, 128)
-    """hidden layers of the reward network (and of a method's extra networks)"""
+    """hidden layers of the reward network (and of a method's extra networks); none, ``()``,
+    for a reward linear in its inputs, which can pay for an entry's mean but not for how far
+    it swings about it"""
     reward_lr: float = 1e-4
     """Adam step size of the reward (and of a method's extra networks)"""
     reward_weight_decay: float = 1e-3
@@ -80,8 +82,9 @@ class LearnerConfig:
                 "expert_episodes: at least 1": self.expert_episodes < 1,
                 "reward_inputs: 'state' or 'state_action'": self.reward_inputs
                 not in ("state", "state_action"),
-                "reward_hidden: at least one layer, each of at least one unit": not self.reward_hidden
-                or min(self.reward_hidden) < 1,
+                "reward_hidden: layers of at least one unit each": any(
+                    size < 1 for size in self.reward_hidden
+                ),
                 "reward_lr: positive": not self.reward_lr > 0,
                 "reward_weight_decay: at least 0": not self.reward_weight_decay >= 0,
                 "reward_clamp: positive, or null for none": self.reward_clamp is not None
