@@ -14,6 +14,8 @@ from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL, IQLearn
 from transfer.learners.base import Samples
 from transfer.learners.config import LearnerConfig
 from transfer.learners.gail import logistic_loss
+from transfer.learners.iq_learn import iq_learn_gradients
+from transfer.rl.policy import squash
 from transfer.rl.sac import SAC, SACConfig
 
 ENV = "Pendulum-v1"
@@ -324,23 +326,85 @@ def test_every_method_is_named_once_for_the_command_line_and_the_reports() -> No
     assert {name for name, cls in METHODS.items() if not cls.learns_reward} == POLICY_ONLY
 
 
-def test_a_replacement_critic_loss_moves_the_critics_alone_by_its_own_gradient() -> None:
+def test_replacement_gradients_are_what_an_update_follows() -> None:
     agent = SAC(ENV, [0, 1], SACConfig(learning_starts=10**9, batch_size=64, hidden=(32, 32)))
-    agent.learn(300)  # warm-up only: no update yet, Adam's moments at zero
+    agent.learn(300)  # warm-up only: no update yet
     actor, critic = agent.actor.flat.clone(), agent.critic.flat.clone()
-    batch = agent.buffer.rows(0, 300)
+    seen = []
 
-    def q_mean() -> torch.Tensor:
-        x = torch.cat((batch.observations, batch.actions), -1)
-        return mlp(agent.critic.views, torch.cat((x, x))).mean((1, 2))
+    def critics_up(batch, rewards) -> dict[str, torch.Tensor]:
+        seen.append((batch.observations.shape, rewards.shape))
+        agent.grad.zero_()
+        agent._critic_grad.fill_(1.0)
+        return {}
 
-    # a zero loss (Adam's moments still at zero) leaves the critics where they were
-    agent.update(critic_loss=lambda view, b: 0.0 * view.value(b.observations).sum(-1))
-    assert torch.equal(agent.critic.flat, critic)
-    assert not torch.equal(agent.actor.flat, actor)  # while the actor takes SAC's own step
-    before = q_mean()
-    agent.update(critic_loss=lambda view, b: view.q(b.observations, b.actions).mean((0, 2)))
-    assert (q_mean() < before).all()  # descending mean Q lowers every twin critic's Q
+    agent.update(gradients=critics_up)
+    assert seen == [((2, 64, 3), (2, 64))]
+    assert torch.equal(agent.actor.flat, actor)  # a zero gradient leaves the actor
+    assert (agent.critic.flat < critic).all()  # and Adam descends the critics' +1
+
+
+def iq_learn_autograd_gradient(agent: SAC, batch, expert, noise, chi2_alpha) -> torch.Tensor:
+    """IQ-Learn's L_Q (the module docstring) plus SAC's L_pi and L_alpha on the agent's states,
+    written plainly with autograd, as a reference."""
+    n, b, gamma = agent.n, batch.observations.shape[1], agent.config.gamma
+    params = agent.params.detach().clone().requires_grad_(True)
+    actor_p, critic_p, log_alpha = params.split(
+        [agent.actor.flat.numel(), agent.critic.flat.numel(), n]
+    )
+    actor = agent.actor.layers(actor_p.view(n, -1))
+    critic = agent.critic.layers(critic_p.view(2 * n, -1))
+    frozen_actor = agent.actor.layers(actor_p.detach().view(n, -1))
+    frozen_critic = agent.critic.layers(critic_p.detach().view(2 * n, -1))
+    alpha = log_alpha.detach().exp()[:, None]
+
+    def q(layers, obs, act):
+        x = torch.cat((obs, act), -1)
+        return mlp(layers, torch.cat((x, x))).view(2, n, -1)
+
+    def sample(layers, obs, eps):
+        return squash(*mlp(layers, obs).chunk(2, -1), eps)
+
+    obs_e, act_e, next_e = expert
+    with torch.no_grad():
+        targets = []
+        for obs, eps in ((next_e, noise[0][:, :b]), (batch.next_observations, noise[0][:, b:])):
+            pi = sample(frozen_actor, obs, eps)
+            targets.append(
+                q(agent.critic_target.views, obs, pi.action).amin(0) - alpha * pi.log_prob
+            )
+        next_e_value, next_a_value = targets[0], targets[1] * (1 - batch.terminated)
+        pi_e = sample(frozen_actor, obs_e, noise[1][:, :b])
+    pi_a = sample(actor, batch.observations, noise[1][:, b:])
+    value_e = q(critic, obs_e, pi_e.action).amin(0) - alpha * pi_e.log_prob
+    value_a = q(critic, batch.observations, pi_a.action.detach()).amin(0) - alpha * (
+        pi_a.log_prob.detach()
+    )
+    y_e = q(critic, obs_e, act_e) - gamma * next_e_value
+    y_a = q(critic, batch.observations, batch.actions) - gamma * next_a_value
+    chi2 = torch.cat((y_e, y_a), -1).square().mean(-1) / (4 * chi2_alpha)
+    gaps = torch.cat((value_e - gamma * next_e_value, value_a - gamma * next_a_value), -1)
+    critic_loss = (-y_e.mean(-1) + chi2).sum(0) + gaps.mean(-1)
+    actor_loss = (
+        alpha * pi_a.log_prob - q(frozen_critic, batch.observations, pi_a.action).amin(0)
+    ).mean(-1)
+    alpha_loss = -log_alpha * (pi_a.log_prob.detach() + agent.target_entropy).mean(-1)
+    (critic_loss + actor_loss + alpha_loss).sum().backward()
+    return params.grad
+
+
+@pytest.mark.parametrize("members", [1, 3])
+def test_iq_learn_hand_written_gradients_match_autograd_of_its_losses(demos, members) -> None:
+    learner = IQLearn(ENV, demos, list(range(members)), config(sac_steps=400))
+    learner.step()  # trained a little, so that no gradient is trivially zero
+    agent = learner.agent
+    batch = agent.buffer.sample(64, agent.torch_gens)
+    expert, noise = learner._expert_minibatch(64), agent.noise(128)
+    metrics = iq_learn_gradients(agent, batch, expert, noise, learner.config.chi2_alpha)
+    expected = iq_learn_autograd_gradient(agent, batch, expert, noise, learner.config.chi2_alpha)
+    assert expected.abs().max() > 0
+    torch.testing.assert_close(agent.grad, expected, rtol=1e-4, atol=1e-5)
+    assert metrics["critic_loss"].shape == (members,)
 
 
 def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(demos) -> None:

@@ -68,7 +68,7 @@ def test_hand_written_gradients_match_autograd(members: int) -> None:
     agent.learn(300)  # trained a little, so that no gradient is trivially zero
     batch = agent.buffer.sample(64, agent.torch_gens)
     rewards = torch.randn(members, 64)
-    next_noise, noise = agent._noise(64)
+    next_noise, noise = agent.noise(64)
     agent.compute_gradients(batch, rewards, next_noise, noise)
     expected = autograd_gradient(agent, batch, rewards, next_noise, noise)
     assert expected.abs().max() > 0
@@ -224,7 +224,7 @@ def test_native_update_equals_the_torch_one(
     opt = agent.optimizer
     state = (agent.params, agent.critic_target.flat, opt.exp_avg, opt.exp_avg_sq, opt.step_count)
     start = [t.clone() for t in state]
-    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent._noise(64)
+    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent.noise(64)
     rewards = torch.randn(members, 64) if given_rewards else None
     results = []
     for step in (agent._native_step, agent._torch_step):
@@ -243,7 +243,7 @@ def test_native_update_equals_the_torch_one(
 
 def test_the_kernel_refuses_inputs_it_would_misread() -> None:
     agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True)).learn(100)
-    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent._noise(64)
+    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent.noise(64)
     params = agent.params.clone()
     bad = [
         (index.int(), None, noise, "index must be"),
@@ -283,7 +283,7 @@ def test_torch_compiled_gradients_equal_the_eager_ones(recwarn) -> None:
     """The torch.compile path (what a GPU runs), compiled here on the CPU."""
     agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0)).learn(100)
     batch = agent.buffer.sample(64, agent.torch_gens)
-    rewards, (next_noise, noise) = torch.randn(2, 64), agent._noise(64)
+    rewards, (next_noise, noise) = torch.randn(2, 64), agent.noise(64)
     agent._compiled_gradients(batch, rewards, next_noise, noise)
     assert not [w for w in recwarn if "torch.compile failed" in str(w.message)]
     compiled = agent.grad.clone()

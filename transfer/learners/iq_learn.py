@@ -21,15 +21,19 @@ targets' V' averages ``VALUE_SAMPLES`` policy samples per state.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
-from rewards.nets import mlp
+from rewards.nets import matmul, mlp
 from transfer.learners.base import RewardLearner, Samples
 from transfer.rl.buffers import Batch
-from transfer.rl.sac import CriticView
+
+if TYPE_CHECKING:
+    from transfer.rl.sac import SAC
+from transfer.rl.policy import TanhGaussianSample, squash
+from transfer.rl.sac_gradients import actor_backward, one_per_row, side_by_side, write_gradients
 
 VALUE_SAMPLES = 16
 """policy samples a~ per state in the reward targets' V'(s') (one sample is too noisy to fit)"""
@@ -39,7 +43,7 @@ class IQLearn(RewardLearner):
     method = "iq_learn"
 
     def sac_phase(self) -> None:
-        self.agent.learn(self.config.sac_steps, critic_loss=self.critic_loss)
+        self.agent.learn(self.config.sac_steps, gradients=self.gradients)
 
     def _expert_minibatch(self, size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(s, a, s') of ``size`` expert transitions per member, (N, size, .), actions in
@@ -56,26 +60,15 @@ class IQLearn(RewardLearner):
         )
         return obs, actions, next_obs
 
-    def critic_loss(self, view: CriticView, batch: Batch) -> torch.Tensor:
-        """IQ-Learn's L_Q per member (N,), summed over the twin critics."""
-        obs_e, act_e, next_e = (
+    def gradients(self, batch: Batch, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One update's gradients (``SAC.Gradients``; IQ-Learn's critics ignore ``rewards``):
+        an expert minibatch of the agent's size, then ``iq_learn_gradients``."""
+        expert = (
             t.to(batch.observations.device)
             for t in self._expert_minibatch(batch.observations.shape[1])
         )
-        gamma = view.gamma
-        next_value_e = view.target_value(next_e)
-        next_value_a = view.target_value(batch.next_observations) * (1.0 - batch.terminated)
-        y_e = view.q(obs_e, act_e) - gamma * next_value_e  # (2, N, B)
-        y_a = view.q(batch.observations, batch.actions) - gamma * next_value_a
-        value_gap = torch.cat(
-            (
-                view.value(obs_e) - gamma * next_value_e,
-                view.value(batch.observations) - gamma * next_value_a,
-            ),
-            dim=-1,
-        ).mean(-1)
-        chi2 = torch.cat((y_e, y_a), dim=-1).square().mean(-1) / (4 * self.config.chi2_alpha)
-        return (-y_e.mean(-1) + chi2).sum(0) + value_gap
+        noise = self.agent.noise(2 * batch.observations.shape[1]).to(batch.observations.device)
+        return iq_learn_gradients(self.agent, batch, tuple(expert), noise, self.config.chi2_alpha)
 
     def _implied_rewards(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """min_k Q_k(s_t, a_t) - gamma V'(s_{t+1}) along episodes: obs (N, E, T, obs_dim),
@@ -87,7 +80,7 @@ class IQLearn(RewardLearner):
             x = torch.cat((s, a), -1)
             q = mlp(agent.critic.views, torch.cat((x, x))).view(2, n, -1).amin(0)
             s_next = obs[:, :, 1:].reshape(n, -1, obs.shape[-1]).repeat(1, VALUE_SAMPLES, 1)
-            pi = agent._policy_sample(s_next)
+            pi = agent.policy_sample(s_next)
             x_next = torch.cat((s_next, pi.action), -1)
             q_next = mlp(agent.critic_target.views, torch.cat((x_next, x_next))).view(2, n, -1)
             alpha = agent.log_alpha.exp()[:, None]
@@ -108,3 +101,101 @@ class IQLearn(RewardLearner):
             "implied_reward_expert": target_e.mean((1, 2)).tolist(),
             "implied_reward_agent": target_a.mean((1, 2)).tolist(),
         }
+
+
+@torch.no_grad()
+def iq_learn_gradients(
+    agent: SAC,
+    batch: Batch,
+    expert: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+    noise: torch.Tensor,
+    chi2_alpha: float,
+) -> dict[str, torch.Tensor]:
+    """Write d(L_Q + L_pi + L_alpha)/d params into ``agent.grad``, L_Q IQ-Learn's (the module
+    docstring) and L_pi, L_alpha SAC's on the agent's states; return the losses (N,).
+
+    ``expert`` = (s, a, s') of the expert minibatch, each (N, B, .) like the agent's ``batch``;
+    ``noise`` (2, N, 2B, act) as ``SAC.noise(2B)``: [0] draws a' at [s'_E; s'_A] for the
+    targets' V', [1] draws a~ at [s_E; s_A] for V, whose agent half is also L_pi's sample.
+    Written out as ``transfer.rl.sac_gradients`` is (and checked against autograd in the
+    tests): one actor pass over [s'_E; s'_A; s_E; s_A], one target pass, one critic pass over
+    [(s_E, a_E); (s_A, a_A); (s_E, a~_E); (s_A, a~_A)] that shares the states' first-layer
+    products. L_pi's gradient at Q(s_A, a~_A), -[k = argmin]/B, is -2 times L_Q's there
+    (the value term's [k = argmin]/2B), so that pass's backward serves both.
+    """
+    n, b, od, h = agent.n, batch.observations.shape[1], agent.obs_dim, agent.config.hidden[0]
+    gamma, alpha = agent.config.gamma, agent.log_alpha.exp()[:, None]
+    expert_obs, expert_actions, expert_next = expert
+    s = torch.cat((expert_obs, batch.observations), 1)  # (N, 2B, obs): [E; A]
+    s_next = torch.cat((expert_next, batch.next_observations), 1)
+    a = torch.cat((expert_actions, batch.actions), 1)
+    actor_w, actor_b = agent.actor.views[0]
+    critic_w, critic_b = (side_by_side(t) for t in agent.critic.views[0])  # (N, ., 2H)
+    target_w, target_b = (side_by_side(t) for t in agent.critic_target.views[0])
+    s_product = matmul(s, torch.cat((actor_w, critic_w[:, :od]), -1))  # (N, 2B, 3H)
+    s_next_product = matmul(s_next, torch.cat((actor_w, target_w[:, :od]), -1))
+
+    out, actor_inputs = agent.actor.hidden_forward(
+        torch.cat((s_next_product[..., :h], s_product[..., :h]), 1) + actor_b
+    )
+    both = squash(*out.chunk(2, dim=-1), torch.cat(tuple(noise), dim=1))  # (N, 4B)
+    a_next, log_prob_next = both.action[:, : 2 * b], both.log_prob[:, : 2 * b]
+    pi = TanhGaussianSample(
+        *(t[:, 2 * b :] for t in (both.action, both.log_prob, both.std, both.tanh_raw))
+    )
+
+    # V'(s') = min_k Qtarg_k(s', a') - alpha log pi(a'|s'), zero after a terminal agent step.
+    pre = s_next_product[..., h:] + matmul(a_next, target_w[:, od:]) + target_b
+    q_next, _ = agent.critic_target.hidden_forward(one_per_row(pre))
+    alive = torch.cat((torch.ones_like(batch.terminated), 1.0 - batch.terminated), 1)
+    next_value = (q_next.view(2, n, 2 * b).amin(0) - alpha * log_prob_next) * alive  # (N, 2B)
+
+    action_product = matmul(torch.cat((a, pi.action), 1), critic_w[:, od:]).view(n, 2, 2 * b, -1)
+    pre = (action_product + s_product[:, None, :, h:] + critic_b[:, None]).view(n, 4 * b, -1)
+    q, critic_inputs = agent.critic.hidden_forward(one_per_row(pre))
+    q = q.view(2, n, 4 * b)
+    y = q[..., : 2 * b] - gamma * next_value  # (2, N, 2B): Q_k - gamma V' on [E; A]
+    q_pi = q[..., 2 * b :]  # Q_k(s, a~) on [E; A]
+    value = q_pi.amin(0) - alpha * pi.log_prob  # V(s), (N, 2B)
+    critic_loss = (-y[..., :b].mean(-1) + y.square().mean(-1) / (4 * chi2_alpha)).sum(0) + (
+        value - gamma * next_value
+    ).mean(-1)
+    agent_pi = TanhGaussianSample(
+        *(t[:, b:] for t in (pi.action, pi.log_prob, pi.std, pi.tanh_raw))
+    )
+    actor_loss = (alpha * agent_pi.log_prob - q_pi[..., b:].amin(0)).mean(-1)
+
+    grad_y = y / (4 * chi2_alpha * b)
+    grad_y[..., :b] -= 1.0 / b
+    first_is_min = q_pi[0] <= q_pi[1]
+    grad_q_pi = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(0.5 / b)
+    grad_q = torch.cat((grad_y, grad_q_pi), dim=-1).view(2 * n, 4 * b, 1)
+    critic_grads, grad_pre = agent.critic.hidden_backward(critic_inputs, grad_q)
+    grad_pre = side_by_side(grad_pre)  # (N, 4B, 2H)
+    grad_action = -2.0 * matmul(grad_pre[:, 3 * b :], critic_w[:, od:].transpose(1, 2))
+    actor_grads, grad_actor_pre = actor_backward(
+        agent,
+        [x[:, 3 * b :] for x in actor_inputs],
+        agent_pi,
+        noise[1][:, b:],
+        grad_action,
+        alpha,
+    )
+
+    # The states' rows reach the first layers through both their data and their a~ rows.
+    grad_s_pre = grad_pre[:, : 2 * b] + grad_pre[:, 2 * b :]
+    grad_critic_w = torch.cat(
+        (
+            matmul(s.transpose(1, 2), grad_s_pre),
+            matmul(torch.cat((a, pi.action), 1).transpose(1, 2), grad_pre),
+        ),
+        dim=1,
+    )
+    return write_gradients(
+        agent,
+        (matmul(batch.observations.transpose(1, 2), grad_actor_pre), grad_actor_pre, actor_grads),
+        (grad_critic_w, grad_pre, critic_grads),
+        agent_pi.log_prob,
+        critic_loss,
+        actor_loss,
+    )

@@ -63,22 +63,10 @@ RewardFn = Callable[[Batch], torch.Tensor]
 """Maps a minibatch to rewards of shape (N, batch)."""
 
 
-@dataclass(frozen=True)
-class CriticView:
-    """What a replacement critic loss (``SAC.learn(critic_loss=...)``) sees of one update, all
-    of shape (N, B, .) per input: ``q(s, a)`` the twin critics, (2, N, B), differentiable in
-    their parameters; ``value(s)`` = min_k Q_k(s, a~) - alpha log pi(a~|s), a~ ~ pi(.|s), the
-    soft value under the current policy, differentiable likewise; ``target_value(s)`` the same
-    with the target critics, without gradient; ``gamma`` SAC's discount."""
-
-    q: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-    value: Callable[[torch.Tensor], torch.Tensor]
-    target_value: Callable[[torch.Tensor], torch.Tensor]
-    gamma: float
-
-
-CriticLoss = Callable[[CriticView, Batch], torch.Tensor]
-"""Maps an update's view of the critics and its agent minibatch to per-learner losses (N,)."""
+Gradients = Callable[[Batch, torch.Tensor], dict[str, torch.Tensor]]
+"""A replacement for SAC's losses in an update (``SAC.learn(gradients=...)``): given the agent
+minibatch (N, B, .) and its rewards (N, B), writes d(loss)/d parameters of every learner into
+``SAC.grad``, laid out as ``SAC.params``, and returns per-learner metrics (N,)."""
 RELABEL_BLOCK = 64
 """env steps whose new transitions one learned-reward call relabels (a torch call per step cost
 more than the reward's arithmetic); they are drawn for updates from then on"""
@@ -228,7 +216,7 @@ class SAC:
         self._episode_length = np.zeros(n, dtype=np.int64)
 
     # ----------------------------------------------------------------------------- acting
-    def _noise(self, batch: int) -> torch.Tensor:
+    def noise(self, batch: int) -> torch.Tensor:
         """Standard normal noise on the CPU, (2, N, batch, act): [0] draws a' ~ pi(.|s'), [1]
         draws a~ ~ pi(.|s); member i's from its own generator."""
         if self.n == 1:
@@ -270,70 +258,32 @@ class SAC:
         self,
         learned: bool = False,
         newest_left_out: int = 0,
-        critic_loss: CriticLoss | None = None,
+        gradients: Gradients | None = None,
     ) -> dict[str, torch.Tensor]:
         """One gradient step of every learner, on the env's rewards or, with ``learned``, on the
         buffer's relabelled ones (``learn`` keeps them current; the ``newest_left_out`` latest
-        transitions, not relabelled yet, are not drawn); with ``critic_loss`` the critics descend
-        that loss instead of the soft Bellman error (by autograd, on the torch path). Returns
-        per-learner losses."""
+        transitions, not relabelled yet, are not drawn); with ``gradients`` the step follows
+        that instead of SAC's own losses (on the torch path). Returns per-learner losses."""
         cfg = self.config
         index = self.buffer.sample_index(cfg.batch_size, self.torch_gens, newest_left_out)
         rewards = self.buffer.learned_rewards(index).to(self.device) if learned else None
-        if critic_loss is None:
-            metrics = self._step(index, None, rewards, self._noise(cfg.batch_size))
+        if gradients is None:
+            metrics = self._step(index, None, rewards, self.noise(cfg.batch_size))
         else:
-            metrics = self._replaced_critic_step(index, rewards, critic_loss)
+            batch = self.buffer.batch(index, self.device)
+            metrics = gradients(batch, batch.rewards if rewards is None else rewards)
+            self.optimizer.step(self.grad)
+            self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
         self.updates += 1
         return metrics
 
-    def _policy_sample(self, obs: torch.Tensor) -> TanhGaussianSample:
+    def policy_sample(self, obs: torch.Tensor) -> TanhGaussianSample:
         """a~ ~ pi(.|s) for obs (N, B, obs_dim), each member's noise from its own generator."""
         b = obs.shape[1]
         noise = torch.stack(
             [torch.randn(b, self.act_dim, generator=g) for g in self.torch_gens]
         ).to(self.device)
         return squash(*mlp(self.actor.views, obs).chunk(2, dim=-1), noise)
-
-    def _replaced_critic_step(
-        self, index: torch.Tensor, rewards: torch.Tensor | None, critic_loss: CriticLoss
-    ) -> dict[str, torch.Tensor]:
-        """``_torch_step`` with the critics' gradient taken from ``critic_loss`` (the actor's and
-        the temperature's stay SAC's, against the critics before this step)."""
-        batch = self.buffer.batch(index, self.device)
-        rewards = batch.rewards if rewards is None else rewards
-        next_noise, noise = self._noise(self.config.batch_size).to(self.device)
-        metrics = self.compute_gradients(batch, rewards, next_noise, noise)
-        n, alpha = self.n, self.log_alpha.exp()[:, None]
-        flat = self.critic.flat.detach().requires_grad_(True)
-        layers = self.critic.layers(flat)
-
-        def q_values(critics, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-            x = torch.cat((obs, actions), -1)
-            return mlp(critics, torch.cat((x, x))).view(2, n, -1)
-
-        def soft_value(critics, obs: torch.Tensor) -> torch.Tensor:
-            with torch.no_grad():
-                pi = self._policy_sample(obs)
-            return q_values(critics, obs, pi.action).amin(0) - alpha * pi.log_prob
-
-        def target_value(obs: torch.Tensor) -> torch.Tensor:
-            with torch.no_grad():
-                return soft_value(self.critic_target.views, obs)
-
-        view = CriticView(
-            q=lambda obs, actions: q_values(layers, obs, actions),
-            value=lambda obs: soft_value(layers, obs),
-            target_value=target_value,
-            gamma=self.config.gamma,
-        )
-        with torch.enable_grad():
-            loss = critic_loss(view, batch)
-            (grad,) = torch.autograd.grad(loss.sum(), flat)
-        self._critic_grad.copy_(grad.flatten())
-        self.optimizer.step(self.grad)
-        self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
-        return metrics | {"critic_loss": loss.detach()}
 
     def _torch_step(
         self,
@@ -343,7 +293,7 @@ class SAC:
         noise: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
         """One update on the minibatch at ``index`` (``batch``, if already gathered) with the
-        ``noise`` of ``_noise``, by torch ops; ``rewards`` None means the stored ones."""
+        ``noise`` of ``noise``, by torch ops; ``rewards`` None means the stored ones."""
         batch = batch or self.buffer.batch(index, self.device)
         rewards = batch.rewards if rewards is None else rewards
         next_noise, noise = noise.to(self.device, non_blocking=True)
@@ -430,7 +380,7 @@ class SAC:
         steps: int,
         reward_fn: RewardFn | None = None,
         *,
-        critic_loss: CriticLoss | None = None,
+        gradients: Gradients | None = None,
         progress: bool = False,
         log: Callable[[dict[str, Any]], None] | None = None,
         log_every: int = 1_000,
@@ -443,8 +393,8 @@ class SAC:
         call, so every stored transition is relabelled once now, and new ones in blocks of
         ``RELABEL_BLOCK`` steps (one reward call per block, not per step); until its block is
         relabelled a new transition is not drawn. Blocks count from the call's start, so a run
-        resumed at a call boundary relabels the same blocks. With ``critic_loss`` the
-        critics descend it instead of the soft Bellman error (see ``update``)."""
+        resumed at a call boundary relabels the same blocks. With ``gradients`` every update
+        follows it instead of SAC's own losses (see ``update``)."""
         cfg = self.config
         pending = 0
         if reward_fn is not None:
@@ -477,7 +427,7 @@ class SAC:
                     last = self.update(
                         learned=reward_fn is not None,
                         newest_left_out=pending,
-                        critic_loss=critic_loss,
+                        gradients=gradients,
                     )
             if log and self.steps % log_every == 0 and last:
                 elapsed = time.perf_counter() - start

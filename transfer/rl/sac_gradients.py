@@ -100,15 +100,8 @@ def sac_gradients(
     # Both critics' gradients reach a~ through their action rows, summed in one product.
     grad_action = matmul(grad_pre[:, b:], critic_w[:, od:].transpose(1, 2))
 
-    # Through a~ = tanh(u), u = mean + std * noise, to the actor's outputs.
-    alpha_b = (alpha / b)[..., None]
-    # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
-    grad_u = alpha_b * 2.0 * pi.action + grad_action * (1.0 - pi.action.square())
-    # u depends on log_std through std * noise; log pi has a direct -log_std term.
-    grad_log_std = grad_u * pi.std * noise - alpha_b
-    grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
-    actor_grads, grad_actor_pre = agent.actor.hidden_backward(
-        [x[:, b:] for x in actor_inputs], torch.cat((grad_u, grad_raw), dim=-1)
+    actor_grads, grad_actor_pre = actor_backward(
+        agent, [x[:, b:] for x in actor_inputs], pi, noise, grad_action, alpha
     )  # only a~ carries a gradient to the actor
 
     # First layers: the observation rows of the actor and of both critics in one product.
@@ -116,17 +109,61 @@ def sac_gradients(
     grad_critic_w = torch.cat(
         (grad_s_rows[..., h:], matmul(a.transpose(1, 2), grad_pre_data)), dim=1
     )
-    entropy_gap = (pi.log_prob + agent.target_entropy).mean(-1)  # L_alpha = -log_alpha gap
+    return write_gradients(
+        agent,
+        (grad_s_rows[..., :h], grad_actor_pre, actor_grads),
+        (grad_critic_w, grad_pre_data, critic_grads),
+        pi.log_prob,
+        critic_loss,
+        actor_loss,
+    )
+
+
+def actor_backward(
+    agent: SAC,
+    actor_inputs: list[torch.Tensor],
+    pi: TanhGaussianSample,
+    noise: torch.Tensor,
+    grad_action: torch.Tensor,
+    alpha: torch.Tensor,
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """L_pi = mean (alpha log pi(a~|s) - min_k Q_k(s, a~)) backpropagated from ``grad_action``
+    = d(-mean min_k Q_k)/da~, (N, B, act), through a~ = tanh(mean + std * noise) into the
+    actor's layers after the first (``actor_inputs``: theirs for the B states); returns their
+    gradients and dL_pi/d(first pre-activation), (N, B, H). ``alpha`` (N, 1)."""
+    alpha_b = (alpha / pi.action.shape[1])[..., None]
+    # d log pi / du = 2 tanh(u) (the tanh correction); d a / du = 1 - a^2; du/dmean = 1.
+    grad_u = alpha_b * 2.0 * pi.action + grad_action * (1.0 - pi.action.square())
+    # u depends on log_std through std * noise; log pi has a direct -log_std term.
+    grad_log_std = grad_u * pi.std * noise - alpha_b
+    grad_raw = grad_log_std * (0.5 * (LOG_STD_MAX - LOG_STD_MIN)) * (1.0 - pi.tanh_raw.square())
+    return agent.actor.hidden_backward(actor_inputs, torch.cat((grad_u, grad_raw), dim=-1))
+
+
+def write_gradients(
+    agent: SAC,
+    actor: tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]],
+    critic: tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]],
+    log_prob: torch.Tensor,
+    critic_loss: torch.Tensor,
+    actor_loss: torch.Tensor,
+) -> dict[str, torch.Tensor]:
+    """Lay the gradients out as ``agent.params`` is, into ``agent.grad``, and return the
+    update's metrics (N,). ``actor`` = (first weight's (N, obs, H), first pre-activation's
+    (N, rows, H), the later layers'), ``critic`` the same side by side, (N, obs + act, 2H),
+    (N, rows, 2H), per row; L_alpha = -log_alpha mean (log pi(a~|s) + target entropy), from
+    ``log_prob`` (N, B) of L_pi's samples."""
+    entropy_gap = (log_prob + agent.target_entropy).mean(-1)
+    actor_w, actor_pre, actor_rest = actor
+    critic_w, critic_pre, critic_rest = critic
     torch.cat(
         (
-            torch.cat(
-                (grad_s_rows[..., :h].flatten(1), grad_actor_pre.sum(1), *actor_grads), 1
-            ).flatten(),
+            torch.cat((actor_w.flatten(1), actor_pre.sum(1), *actor_rest), 1).flatten(),
             torch.cat(
                 (
-                    one_per_row(grad_critic_w).flatten(1),
-                    one_per_row(grad_pre_data.sum(1, keepdim=True)).flatten(1),
-                    *critic_grads,
+                    one_per_row(critic_w).flatten(1),
+                    one_per_row(critic_pre.sum(1, keepdim=True)).flatten(1),
+                    *critic_rest,
                 ),
                 1,
             ).flatten(),
@@ -138,6 +175,6 @@ def sac_gradients(
         "critic_loss": critic_loss,
         "actor_loss": actor_loss,
         "alpha_loss": -agent.log_alpha * entropy_gap,
-        "alpha": alpha.view(-1).clone(),
-        "entropy": -pi.log_prob.mean(-1),
+        "alpha": agent.log_alpha.exp().clone(),
+        "entropy": -log_prob.mean(-1),
     }
