@@ -523,6 +523,17 @@ def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registr
     report = (tmp_path / "bc" / "report.md").read_text()
     assert "BC in disabled_ant" in report
     assert "the paper's Table 2 has no BC row. BC learns no reward." in report
+    # trained on Custom-Ant's demonstrations alone, its policies are measured there too
+    from transfer.common.rollouts import EVAL_SEED
+    from transfer.experiments.stages import evaluate_policies
+    from transfer.rl.policy import Policy
+
+    source = results["source_agent"]
+    policy = Policy.load(tmp_path / "bc" / "stages" / "1_bc_destination" / "policies" / "seed-0")
+    assert source["env"] == "transfer/CustomAnt-v0"
+    assert source["final"] == evaluate_policies([policy], "custom_ant", 1, EVAL_SEED)
+    assert source["final"] != evaluate_policies([policy], "disabled_ant", 1, EVAL_SEED)
+    assert "In transfer/CustomAnt-v0 itself, BC's agent ended at" in report
 
 
 def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(

@@ -6,7 +6,8 @@ Disabled-Ant with the Custom-Ant expert's demonstrations (it never sees a Custom
 transition), evaluates its policy in the destination with the true reward at regular points,
 trains the ground-truth baseline (SAC on the true reward, same seeds) and writes a report. With
 ``--set retrain=true`` a fresh SAC is also trained in the destination on the final learned
-rewards: a second read-out, labelled as such (the paper's number is the learner's agent's).
+rewards: a second read-out, labelled as such (the paper's number is the learner's agent's). A
+policy-only method's policies are also evaluated in the source (Table 1's measure).
 Kill it at any moment and continue with ``--resume RUN_DIR``.
 """
 
@@ -22,8 +23,10 @@ from transfer.experiments.report import write_report
 from transfer.experiments.stages import (
     learner_stage,
     load_rewards,
+    policies_in_env,
     train_and_evaluate,
 )
+from transfer.learners import METHODS
 from transfer.methods import METHOD_LABELS, readouts
 
 
@@ -42,11 +45,12 @@ def main(args) -> int:
     pipeline.say(
         f"data transfer {config.src} demos -> {METHOD_LABELS[config.method]} in {config.dst}, seeds {config.seeds}, budget {config.budget}: {run_dir}"
     )
+    demos = load_demos(config.demos, config.demo_episodes)
     learned = learner_stage(
         pipeline,
         f"1_{config.method}_destination",
         config.dst,
-        load_demos(config.demos, config.demo_episodes),
+        demos,
         evaluate_env=config.dst,
         closest=True,
     )
@@ -60,6 +64,14 @@ def main(args) -> int:
         outcomes[labels["sac_learned_reward"]] = train_and_evaluate(
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )
+    extra = {"rewards": learned["rewards"]}
+    if not METHODS[config.method].learns_reward:
+        # A policy learned from the source's demonstrations alone: Table 1's measure too, the
+        # same policies in the source environment as a fraction of the expert's return there.
+        source = policies_in_env(
+            pipeline, f"3_{config.method}_in_source", f"1_{config.method}_destination", config.src
+        )
+        extra["source_agent"] = source | {"expert_return": float(demos.returns.mean())}
     rewards_text = f", rewards {', '.join(learned['rewards'])}" if learned["rewards"] else ""
     write_report(
         pipeline,
@@ -67,7 +79,7 @@ def main(args) -> int:
         f"{rewards_text}",
         outcomes,
         baseline,
-        {"rewards": learned["rewards"]},
+        extra,
     )
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())

@@ -395,6 +395,21 @@ def learner_stage(
     )
 
 
+def policies_in_env(run: Run, stage: str, trained_in: str, env: str) -> dict[str, Any]:
+    """The final policies of stage ``trained_in`` evaluated in ``env`` with the true reward, as
+    a final evaluation is (``eval_episodes``, deterministic and stochastic). For a policy-only
+    method (BC), trained on the source's demonstrations alone, in the source environment this is
+    Table 1's measure."""
+    if (result := run.done(stage)) is not None:
+        run.say(f"{stage}: already done")
+        return result
+    cfg = run.config
+    folder = run.stage_dir(trained_in) / "policies"
+    policies = [Policy.load(folder / f"seed-{seed}") for seed in cfg.seeds]
+    final = evaluate_policies(policies, env, cfg.schedule.eval_episodes, EVAL_SEED)
+    return run.finish(stage, {"env": envs.resolve_env_id(env), "final": final})
+
+
 def closest_agents(
     run: Run, stage: str, learner: Learner, evaluate_env: str | None, curve: list[dict]
 ) -> dict[str, Any] | None:
