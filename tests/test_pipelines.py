@@ -536,6 +536,27 @@ def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registr
     assert "In transfer/CustomAnt-v0 itself, BC's agent ended at" in report
 
 
+def test_a_resumed_run_keeps_every_commit_that_wrote_its_results(
+    tmp_path, registry_env, monkeypatch
+) -> None:
+    from transfer import data
+    from transfer.cli import run
+    from transfer.experiments import report
+
+    out = tmp_path / "bc"
+    argv = ["--budget", "smoke", "--seeds", "0", "--no-progress", "--method", "bc"]
+    small = ["--set", "schedule.transfer_steps=600", "--set", "schedule.eval_episodes=1"]
+    assert run(data.main, data.build_parser(), [*argv, *small, "--out", str(out)]) == 0
+    first = json.loads((out / "results.json").read_text())
+    assert first["project_commits"] == [first["project_commit"]]
+    monkeypatch.setattr(report, "project_commit", lambda: "f" * 40)  # newer code
+    assert run(data.main, data.build_parser(), ["--resume", str(out), "--no-progress"]) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert again["project_commits"] == [first["project_commit"], "f" * 40]
+    assert again["project_commit"] == "f" * 40
+    assert again["results"] == first["results"]  # finished stages are not run again
+
+
 def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(
     tmp_path, registry_env
 ) -> None:

@@ -60,6 +60,12 @@ def write_report(
         if cfg.method in POLICY_ONLY
         else f"The reward reads {features}"
     )
+    # A resumed run may finish on newer code: keep every commit and date that wrote its results.
+    path = run.dir / "results.json"
+    before = storage.read_json(path) if path.exists() else {}
+    commits = before.get("project_commits") or [c for c in [before.get("project_commit")] if c]
+    dates = before.get("dates") or [d for d in [before.get("date")] if d]
+    commit, today = project_commit(), time.strftime("%Y-%m-%d")
     results = {
         "kind": cfg.kind,
         "src": envs.resolve_env_id(cfg.src),
@@ -86,14 +92,16 @@ def write_report(
         },
         "wall_time_s": round(run.wall_time(), 1),
         "machine": f"{os.cpu_count()} cores, {platform.machine()}, CPU, torch {torch.__version__}, {cfg.threads} thread(s)",
-        "date": time.strftime("%Y-%m-%d"),
+        "date": today,
+        "dates": [*dates, today] if dates[-1:] != [today] else dates,
         "project_version": __version__,
-        "project_commit": project_commit(),
+        "project_commit": commit,
+        "project_commits": [*commits, commit] if commits[-1:] != [commit] else commits,
         "command": run.commands[0],
         "resumed_with": run.commands[1:],
         **extra,
     }
-    storage.atomic_write_json(run.dir / "results.json", results)
+    storage.atomic_write_json(path, results)
     title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
     best = summaries[headline]["deterministic"]
     lines = [
@@ -156,7 +164,7 @@ def write_report(
         f"Method: {method}.",
         f"Command: `{results['command']}`{resumed}",
         f"Machine: {results['machine']}; wall time "
-        f"{results['wall_time_s'] / 60:.1f} min; {results['date']}.",
+        f"{results['wall_time_s'] / 60:.1f} min; {' and '.join(results['dates'])}.",
     ]
     if source := extra.get("source_agent"):
         lines += ["", source_note(source, method_label, cfg.seeds)]
