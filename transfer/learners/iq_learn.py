@@ -21,6 +21,7 @@ targets' V' averages ``VALUE_SAMPLES`` policy samples per state.
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -45,20 +46,27 @@ class IQLearn(RewardLearner):
     def sac_phase(self) -> None:
         self.agent.learn(self.config.sac_steps, gradients=self.gradients)
 
+    @functools.cached_property
+    def _expert_transitions(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Every expert (s, a, s'), flat (E * T, .), actions in SAC's [-1, 1]: converted once,
+        since an update draws from them every step."""
+        demos = self.demos
+
+        def flat(array: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(array.reshape(-1, array.shape[-1]))
+
+        actions = self.agent.unit_actions(demos.actions.reshape(-1, demos.actions.shape[-1]))
+        return flat(demos.observations), torch.from_numpy(actions), flat(demos.next_observations)
+
     def _expert_minibatch(self, size: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(s, a, s') of ``size`` expert transitions per member, (N, size, .), actions in
         [-1, 1]; member i's from its own sample stream."""
-        flat = self.demos.observations.shape[0] * self.demos.observations.shape[1]
-        picks = np.stack([rng.integers(flat, size=size) for rng in self.sample_rngs])
-
-        def take(array: np.ndarray) -> torch.Tensor:
-            return torch.from_numpy(array.reshape(flat, -1)[picks])
-
-        obs, next_obs = take(self.demos.observations), take(self.demos.next_observations)
-        actions = torch.from_numpy(
-            self.agent.unit_actions(self.demos.actions.reshape(flat, -1)[picks])
+        transitions = self._expert_transitions
+        count = transitions[0].shape[0]
+        picks = torch.from_numpy(
+            np.stack([rng.integers(count, size=size) for rng in self.sample_rngs])
         )
-        return obs, actions, next_obs
+        return tuple(t[picks] for t in transitions)
 
     def gradients(self, batch: Batch, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """One update's gradients (``SAC.Gradients``; IQ-Learn's critics ignore ``rewards``):
