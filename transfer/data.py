@@ -26,8 +26,7 @@ from transfer.experiments.stages import (
     policies_in_env,
     train_and_evaluate,
 )
-from transfer.learners import METHODS
-from transfer.methods import METHOD_LABELS, readouts
+from transfer.methods import METHOD_LABELS, POLICY_ONLY, readouts
 
 
 def build_parser() -> ArgumentParser:
@@ -65,7 +64,7 @@ def main(args) -> int:
             pipeline, "3_sac_learned_reward", config.dst, rewards
         )
     extra = {"rewards": learned["rewards"]}
-    if not METHODS[config.method].learns_reward:
+    if config.method in POLICY_ONLY:
         # A policy learned from the source's demonstrations alone: Table 1's measure too, the
         # same policies in the source environment as a fraction of the expert's return there.
         source = policies_in_env(
