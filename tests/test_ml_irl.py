@@ -117,6 +117,15 @@ def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monk
     assert not torch.equal(fresh.weights[0], replayed.weights[0])
 
 
+def test_fresh_agent_actions_are_in_sacs_unit_range_like_the_experts(demos) -> None:
+    """Pendulum's torque bound is 2: fresh rollouts act in env units, and the reward step (and
+    AIRL's log pi) must see them in [-1, 1], as the buffer's and the expert's actions are."""
+    learner = MLIRL("Pendulum-v1", demos, [0], config(agent_samples="fresh", agent_episodes=2))
+    _, actions, _ = learner._fresh_trajectories()
+    assert np.abs(actions).max() <= 1.0
+    assert np.abs(actions).max() > 0.5  # in env units these would pass the bound of 1
+
+
 def test_gradient_penalty_flattens_the_reward(demos) -> None:
     """On frozen agent samples (one SAC phase, then none), twenty reward steps with a strong
     penalty leave the reward's input gradient on the expert's states far below its size without

@@ -321,7 +321,9 @@ class RewardLearner:
         return self.demos.observations[picks], self.agent.unit_actions(self.demos.actions[picks])
 
     def _fresh_trajectories(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``agent_episodes`` new episodes of each member's stochastic policy, from its own stream."""
+        """``agent_episodes`` new episodes of each member's stochastic policy, from its own stream;
+        observations, actions (in SAC's [-1, 1], as the buffer's and the expert's are) and true
+        rewards."""
         episodes = []
         for member, rng in enumerate(self.sample_rngs):
             seed, policy = int(rng.integers(2**31)), self.agent.policy(member)
@@ -334,10 +336,11 @@ class RewardLearner:
                     seed=seed,
                 )
             )
-        return tuple(
+        obs, actions, rewards = (
             np.stack([getattr(e, k) for e in episodes])
             for k in ("observations", "actions", "rewards")
         )
+        return obs, self.agent.unit_actions(actions), rewards
 
     def _gradient_penalty(self, obs: torch.Tensor, actions: torch.Tensor | None) -> torch.Tensor:
         """mean_s ||grad_s r(s)||^2 per member, obs (N, S, obs_dim) -> (N,), differentiable."""
