@@ -80,8 +80,10 @@ class IQLearn(RewardLearner):
 
     def _implied_rewards(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """min_k Q_k(s_t, a_t) - gamma V'(s_{t+1}) along episodes: obs (N, E, T, obs_dim),
-        actions (N, E, T, act_dim) -> (N, E, T - 1), without gradient."""
+        actions (N, E, T, act_dim) -> (N, E, T - 1) on the CPU, without gradient; computed on
+        the agent's device."""
         agent, (n, e, t) = self.agent, obs.shape[:3]
+        obs, actions = obs.to(agent.device), actions.to(agent.device)
         with torch.no_grad():
             s = obs[:, :, :-1].reshape(n, -1, obs.shape[-1])
             a = actions[:, :, :-1].reshape(n, -1, actions.shape[-1])
@@ -93,7 +95,7 @@ class IQLearn(RewardLearner):
             q_next = mlp(agent.critic_target.views, torch.cat((x_next, x_next))).view(2, n, -1)
             alpha = agent.log_alpha.exp()[:, None]
             value = (q_next.amin(0) - alpha * pi.log_prob).view(n, VALUE_SAMPLES, -1).mean(1)
-            return (q - agent.config.gamma * value).view(n, e, t - 1)
+            return (q - agent.config.gamma * value).view(n, e, t - 1).cpu()
 
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
         target_e = self._implied_rewards(samples.expert_obs, samples.expert_actions)
