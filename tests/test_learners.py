@@ -3,6 +3,8 @@ bit for bit, and its reward leaves and re-enters the registry unchanged."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -117,18 +119,18 @@ def test_the_reward_step_raises_the_reward_of_expert_states_over_agent_states(
     assert after > before + 0.05, (before, after)
 
 
+@pytest.mark.parametrize("steps", [1, 3])
 @pytest.mark.parametrize("name", [n for n in sorted(METHODS) if METHODS[n].learns_reward])
-def test_an_iteration_takes_one_descent_step_of_the_methods_loss_on_every_network(
-    name, demos
+def test_an_iteration_takes_reward_steps_descent_steps_of_the_methods_loss_on_every_network(
+    name, steps, demos
 ) -> None:
     """``step()`` against the same descent done by hand on the same samples: the reward and
-    every extra network (AIRL's shaping, f-IRL's discriminator) move, and exactly as the loss's
-    gradient says."""
+    every extra network (AIRL's shaping, f-IRL's discriminator) move, exactly as the loss's
+    gradient says, ``reward_steps`` times, the loss re-evaluated under each step's reward."""
     expert_obs, agent_obs = states(0.0).repeat(2, 1, 1, 1), states(2.5).repeat(2, 1, 1, 1)
-    stepped = on_fixed_samples(
-        METHODS[name](ENV, demos, [0, 1], cheap(name)), expert_obs, agent_obs
-    )
-    by_hand = METHODS[name](ENV, demos, [0, 1], cheap(name))
+    settings = replace(cheap(name), reward_steps=steps)
+    stepped = on_fixed_samples(METHODS[name](ENV, demos, [0, 1], settings), expert_obs, agent_obs)
+    by_hand = METHODS[name](ENV, demos, [0, 1], settings)
 
     def networks(learner) -> list[torch.Tensor]:
         extra = [p for net in learner.extra.values() for p in net.parameters]
@@ -136,17 +138,23 @@ def test_an_iteration_takes_one_descent_step_of_the_methods_loss_on_every_networ
 
     initial = networks(by_hand)
     assert all(torch.equal(a, b) for a, b in zip(initial, networks(stepped), strict=True))
-    stepped.step()
-    loss, _ = by_hand.loss(hand_made_samples(by_hand, expert_obs, agent_obs))
+    metrics = stepped.step()
     optimizers = [by_hand.optimizer, *([by_hand.extra_optimizer] if by_hand.extra else [])]
-    for optimizer in optimizers:
-        optimizer.zero_grad()
-    loss.sum().backward()
-    for optimizer in optimizers:
-        optimizer.step()
+    losses = []
+    for _ in range(steps):
+        loss, _ = by_hand.loss(hand_made_samples(by_hand, expert_obs, agent_obs))
+        losses.append(loss.detach().tolist())
+        for optimizer in optimizers:
+            optimizer.zero_grad()
+        loss.sum().backward()
+        for optimizer in optimizers:
+            optimizer.step()
     for before, after, expected in zip(initial, networks(stepped), networks(by_hand), strict=True):
         assert not torch.equal(after, before)  # every network takes its step
         torch.testing.assert_close(after, expected)
+    torch.testing.assert_close(metrics["reward_loss"], losses[0])
+    if steps > 1:
+        torch.testing.assert_close(metrics["reward_loss_last_step"], losses[-1])
 
 
 def test_ml_irl_loss_is_mean_agent_return_minus_mean_expert_return(demos) -> None:

@@ -7,7 +7,8 @@ Each iteration k, for every member (seed) of the population at once:
     Agent samples:  trajectories tau_A of pi_{k+1}: the last episodes SAC collected, or fresh
                     rollouts (``agent_samples``).
     Expert samples: trajectories tau_E drawn from the demonstrations.
-    Reward update:  one Adam step on the method's loss L(theta; tau_E, tau_A) (``RewardLearner.loss``),
+    Reward update:  ``reward_steps`` Adam steps (one by default, as ML-IRL's reference takes) on
+                    the method's loss L(theta; tau_E, tau_A) (``RewardLearner.loss``),
                     plus an optional gradient penalty lambda mean_s ||grad_s r(s)||^2 over the
                     states of tau_E and tau_A (``reward_grad_penalty``) and an optional level
                     penalty mu (mean_s r(s))^2 over the same states (``reward_level_penalty``).
@@ -379,6 +380,39 @@ class RewardLearner:
         pull["weight_decay"] = norms([self.config.reward_weight_decay * p for p in params])
         return pull
 
+    def _reward_update(
+        self, samples: Samples, states: torch.Tensor, actions: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, list[float]], dict[str, Any]]:
+        """One Adam step of the reward (and the extra networks) on the method's loss and the
+        penalties over ``states`` (N, S, obs_dim): the loss (N,), the gradient penalty (N,), the
+        pulls (``_add_penalties_and_pull``) and the loss's metrics, all before the step."""
+        cfg = self.config
+        loss, info = self.loss(samples)  # (N,)
+        penalty = (
+            self._gradient_penalty(states, actions)
+            if cfg.reward_grad_penalty
+            else torch.zeros(self.n)
+        )
+        level = (
+            self.reward(states, actions).mean(-1)  # (N,): its own graph, the loss's is freed
+            if cfg.reward_level_penalty
+            else torch.zeros(self.n)
+        )
+        self.optimizer.zero_grad(set_to_none=True)
+        if self.extra_optimizer:
+            self.extra_optimizer.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        pull = self._add_penalties_and_pull(
+            {
+                "grad_penalty": (cfg.reward_grad_penalty, penalty),
+                "level_penalty": (cfg.reward_level_penalty, level.pow(2)),
+            }
+        )
+        self.optimizer.step()
+        if self.extra_optimizer:
+            self.extra_optimizer.step()
+        return loss, penalty, pull, info
+
     def step(self) -> dict[str, Any]:
         """One iteration for every member; returns its metrics."""
         cfg = self.config
@@ -400,36 +434,22 @@ class RewardLearner:
         samples = Samples(
             agent_obs, agent_act, agent_true, expert_obs, expert_act, r_agent, r_expert
         )
-        loss, info = self.loss(samples)  # (N,)
         states = torch.cat((agent_obs.flatten(1, 2), expert_obs.flatten(1, 2)), 1)  # (N, S, obs)
         actions = self._actions(torch.cat((agent_act.flatten(1, 2), expert_act.flatten(1, 2)), 1))
-        penalty = (
-            self._gradient_penalty(states, actions)
-            if cfg.reward_grad_penalty
-            else torch.zeros(self.n)
-        )
-        level = (
-            self.reward(states, actions).mean(-1)  # (N,): its own graph, the loss's is freed
-            if cfg.reward_level_penalty
-            else torch.zeros(self.n)
-        )
         # the picks: theta_k, under which SAC just reached this return / came this close
         distance = state_distance(self._inputs(agent_obs), self._inputs(expert_obs))  # (N,)
         self.oracle.offer(agent_true.sum(-1).mean(-1), self.net.parameters, self.iteration)
         self.closest.offer(-distance, [*self.net.parameters, self.agent.actor.flat], self.iteration)
-        self.optimizer.zero_grad(set_to_none=True)
-        if self.extra_optimizer:
-            self.extra_optimizer.zero_grad(set_to_none=True)
-        loss.sum().backward()
-        pull = self._add_penalties_and_pull(
-            {
-                "grad_penalty": (cfg.reward_grad_penalty, penalty),
-                "level_penalty": (cfg.reward_level_penalty, level.pow(2)),
-            }
-        )
-        self.optimizer.step()
-        if self.extra_optimizer:
-            self.extra_optimizer.step()
+        # the metrics are those of theta_k: the loss and penalty before the iteration's first step
+        loss, penalty, pull, info = self._reward_update(samples, states, actions)
+        for _ in range(cfg.reward_steps - 1):  # more steps on the same samples, as the reward moves
+            samples = replace(
+                samples,
+                r_agent=self.reward(agent_obs, self._actions(agent_act)),
+                r_expert=self.reward(expert_obs, self._actions(expert_act)),
+            )
+            last_loss, *_ = self._reward_update(samples, states, actions)
+            info["reward_loss_last_step"] = last_loss.detach().tolist()
         self.iteration += 1
         if self.iteration > cfg.iterations - cfg.average_window:
             with torch.no_grad():

@@ -33,6 +33,10 @@ class LearnerConfig:
     """hidden layers of the reward network (and of a method's extra networks); none, ``()``,
     for a reward linear in its inputs, which can pay for an entry's mean but not for how far
     it swings about it"""
+    reward_steps: int = 1
+    """Adam steps of the reward (and of a method's extra networks) per iteration, all on the
+    iteration's samples, the loss re-evaluated before each: ML-IRL's reference takes one; the
+    adversarial methods' own implementations train their discriminators for several"""
     reward_lr: float = 1e-4
     """Adam step size of the reward (and of a method's extra networks)"""
     reward_weight_decay: float = 1e-3
@@ -85,6 +89,7 @@ class LearnerConfig:
                 "reward_hidden: layers of at least one unit each": any(
                     size < 1 for size in self.reward_hidden
                 ),
+                "reward_steps: at least 1": self.reward_steps < 1,
                 "reward_lr: positive": not self.reward_lr > 0,
                 "reward_weight_decay: at least 0": not self.reward_weight_decay >= 0,
                 "reward_clamp: positive, or null for none": self.reward_clamp is not None
