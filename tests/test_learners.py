@@ -157,6 +157,18 @@ def test_an_iteration_takes_reward_steps_descent_steps_of_the_methods_loss_on_ev
         torch.testing.assert_close(metrics["reward_loss_last_step"], losses[-1])
 
 
+@pytest.mark.parametrize("learn_alpha", [True, False])
+def test_an_iteration_logs_the_inner_sacs_temperature_learned_or_fixed(learn_alpha, demos) -> None:
+    settings = cheap("ml_irl")
+    settings = replace(settings, sac=replace(settings.sac, alpha=0.3, learn_alpha=learn_alpha))
+    learner = MLIRL(ENV, demos, [0, 1], settings)
+    for _ in range(2):  # the first iteration fills the buffer, the second updates
+        metrics = learner.step()
+    assert metrics["sac_alpha"] == learner.agent.log_alpha.exp().tolist()
+    moved = [abs(a - 0.3) > 1e-6 for a in metrics["sac_alpha"]]
+    assert moved == [learn_alpha] * 2, metrics["sac_alpha"]
+
+
 def test_ml_irl_loss_is_mean_agent_return_minus_mean_expert_return(demos) -> None:
     learner = MLIRL(ENV, demos, [0], config())
     samples = hand_made_samples(learner, states(0.0), states(2.5))

@@ -487,6 +487,8 @@ class RewardLearner:
             "agent_true_return": agent_true.sum(-1).mean(-1).tolist(),
             "learned_true_correlation": correlation,
             "env_steps_per_s": self.env_steps_per_s,
+            # the inner SAC's temperature, learned or fixed: the weight of its entropy bonus
+            "sac_alpha": self.agent.log_alpha.detach().exp().cpu().tolist(),
             **info,
         }
 
