@@ -146,7 +146,7 @@ def test_models_differ_in_gear_and_leg_length_only_where_crippled() -> None:
         "brow_2",
     }
     assert custom.nbody == disabled.nbody == 14
-    assert custom.body("torso").mass[0] > disabled.body("torso").mass[0] - 1e-9  # torso unchanged
+    assert disabled.body("torso").mass[0] == pytest.approx(custom.body("torso").mass[0])
     assert disabled.body("shin_3").mass[0] < custom.body("shin_3").mass[0]
 
 

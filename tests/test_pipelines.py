@@ -428,6 +428,7 @@ def test_each_readout_trains_its_own_destination_sac_on_that_readouts_rewards(
     """One ML-IRL run, four read-outs of its rewards: the first the headline (stage 2), the
     others after the ground truth, each a fresh SAC trained on exactly that read-out."""
     from transfer import reward
+    from transfer.methods import stage_label
 
     monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
     chosen = ["standardized", "average", "closest", "oracle"]
@@ -438,6 +439,16 @@ def test_each_readout_trains_its_own_destination_sac_on_that_readouts_rewards(
     stages += ["4_sac_average_reward", "5_sac_closest_reward", "6_sac_oracle_reward"]
     results = check_run_folder(tmp_path / "run", "reward_transfer", stages)
     assert results["headline"] == "SAC on the standardized learned reward"
+
+    def final(stage: str) -> dict:
+        return json.loads((tmp_path / "run" / "stages" / stage / "done.json").read_text())["final"]
+
+    for stage in stages[1:]:  # each row holds its own stage's numbers, and this run's truth
+        if (label := stage_label(stage.split("_", 1)[1])) == "SAC on the true reward":
+            continue
+        for mode in ("deterministic", "stochastic"):
+            assert results["results"][label][mode]["method"] == final(stage)[mode], label
+            assert results["results"][label][mode]["ground_truth"] == final(stages[2])[mode]
     assert set(results["results"]) == {
         "SAC on the standardized learned reward",
         "SAC on the learned reward averaged over its last iterations",
@@ -537,7 +548,7 @@ def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registr
 
 
 def test_a_resumed_run_keeps_every_commit_that_wrote_its_results(
-    tmp_path, registry_env, monkeypatch
+    tmp_path, registry_env, monkeypatch, capsys
 ) -> None:
     from transfer import data
     from transfer.cli import run
@@ -549,12 +560,18 @@ def test_a_resumed_run_keeps_every_commit_that_wrote_its_results(
     assert run(data.main, data.build_parser(), [*argv, *small, "--out", str(out)]) == 0
     first = json.loads((out / "results.json").read_text())
     assert first["project_commits"] == [first["project_commit"]]
+    policy = out / "stages" / "1_bc_destination" / "policies" / "seed-0"
+    written = {f: f.stat().st_mtime_ns for f in policy.rglob("*") if f.is_file()}
+    assert written
     monkeypatch.setattr(report, "project_commit", lambda: "f" * 40)  # newer code
+    capsys.readouterr()
     assert run(data.main, data.build_parser(), ["--resume", str(out), "--no-progress"]) == 0
+    assert "1_bc_destination: already done" in capsys.readouterr().err
+    assert {f: f.stat().st_mtime_ns for f in written} == written  # not trained again
     again = json.loads((out / "results.json").read_text())
     assert again["project_commits"] == [first["project_commit"], "f" * 40]
     assert again["project_commit"] == "f" * 40
-    assert again["results"] == first["results"]  # finished stages are not run again
+    assert again["results"] == first["results"]
 
 
 def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(

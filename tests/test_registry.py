@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import datetime as dt
+import hashlib
 import json
 import multiprocessing
 import signal
@@ -52,23 +54,14 @@ def test_save_load_round_trip_and_references(tmp_path) -> None:
         assert loaded.version == expected.version
         torch.testing.assert_close(loaded.net(obs), expected.net(obs), rtol=0, atol=0)
     meta = registry.metadata("pendulum@1")
-    for key in (
-        "name",
-        "version",
-        "created",
-        "algorithm",
-        "config",
-        "inputs",
-        "obs_indices",
-        "source_env",
-        "spec",
-        "iteration",
-        "metrics",
-        "project_version",
-        "project_commit",
-        "sha256",
-    ):
-        assert key in meta, key
+    assert (meta["name"], meta["version"], meta["algorithm"]) == ("pendulum", 1, "ml_irl")
+    assert (meta["config"], meta["source_env"]) == ({"lr": 1e-4}, SOURCE)
+    assert (meta["iteration"], meta["metrics"]) == (1, {"correlation": 0.5})
+    assert meta["obs_indices"] is None  # the net reads every entry
+    assert dt.datetime.fromisoformat(meta["created"]).tzinfo is not None
+    assert {"project_version", "project_commit"} <= meta.keys()
+    weights = tmp_path / "pendulum" / "1" / meta["weights"]
+    assert meta["sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
     assert meta["spec"]["hidden"] == [16, 16] and meta["inputs"] == "state"
     assert [m["version"] for m in registry.list()] == [1, 2]
     assert registry.delete("pendulum@1") == ["pendulum@1"]
