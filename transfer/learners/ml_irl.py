@@ -1,7 +1,7 @@
 """ML-IRL (Zeng et al. 2022, Alg. 2): maximum-likelihood IRL as one loop over SAC and the reward.
 
 The shared loop is ``RewardLearner``'s (a few warm-started SAC steps under r(.; theta_k), agent
-and expert samples, one Adam step). ML-IRL's reward step ascends the likelihood estimate
+and expert samples, ``reward_steps`` Adam steps, one by default). ML-IRL's reward step ascends the likelihood estimate
 
     g_k = h(theta_k; tau_E) - h(theta_k; tau_A),   h(theta; tau) = sum_t w_t grad_theta r(s_t),
 
