@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
 
 from rewards.registry import Registry
+from transfer.analysis.agreement import step_correlation
 from transfer.common.rollouts import Demonstrations, collect
 from transfer.learners.base import READOUTS
 from transfer.learners.config import LearnerConfig
@@ -104,6 +107,7 @@ def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monk
     rollouts = fresh._fresh_trajectories
     monkeypatch.setattr(fresh, "_fresh_trajectories", lambda: drawn.append(rollouts()) or drawn[-1])
     history = []
+    reward_before = copy.deepcopy(fresh.reward_net(0))  # theta_0, what the iteration's record reads
     fresh.learn(1, log=history.append)
     # The first SAC phase is the same on the same seed; only the gradient's samples differ.
     torch.testing.assert_close(fresh.agent.params[:10], replayed.agent.params[:10], rtol=0, atol=0)
@@ -114,16 +118,28 @@ def test_fresh_agent_samples_are_new_rollouts_kept_out_of_the_buffer(demos, monk
     assert not any(np.allclose(episode, buffered) for episode in obs[0])
     # the iteration's record (and its gradient) used these episodes
     assert history[-1]["agent_true_return"] == pytest.approx([rewards[0].sum(-1).mean()])
+    with torch.no_grad():
+        learned = reward_before(torch.from_numpy(obs[0])).flatten().numpy()
+    correlation = step_correlation(rewards[0].flatten(), learned)
+    assert history[-1]["learned_true_correlation"] == pytest.approx([correlation])
     assert not torch.equal(fresh.weights[0], replayed.weights[0])
 
 
-def test_fresh_agent_actions_are_in_sacs_unit_range_like_the_experts(demos) -> None:
+def test_fresh_agent_actions_are_in_sacs_unit_range_like_the_experts(demos, monkeypatch) -> None:
     """Pendulum's torque bound is 2: fresh rollouts act in env units, and the reward step (and
-    AIRL's log pi) must see them in [-1, 1], as the buffer's and the expert's actions are."""
+    AIRL's log pi) must see them in [-1, 1], as the buffer's and the expert's actions are: the
+    env's torques over 2, not clipped."""
+    from transfer.learners import base
+
+    played = []
+    monkeypatch.setattr(
+        base, "collect", lambda *a, **k: played.append(collect(*a, **k)) or played[-1]
+    )
     learner = MLIRL("Pendulum-v1", demos, [0], config(agent_samples="fresh", agent_episodes=2))
     _, actions, _ = learner._fresh_trajectories()
-    assert np.abs(actions).max() <= 1.0
-    assert np.abs(actions).max() > 0.5  # in env units these would pass the bound of 1
+    (episodes,) = played
+    assert np.abs(episodes.actions).max() > 1.0  # torques past the unit range, so a clip shows
+    np.testing.assert_allclose(actions[0], episodes.actions / 2.0, rtol=1e-6)
 
 
 def test_gradient_penalty_flattens_the_reward(demos) -> None:
