@@ -24,10 +24,11 @@ from figures import drawn_pixels
 from envs.ant import FEATURE_SETS, TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry, load_folder
-from transfer.analysis.agreement import REWARD_COPIES
+from transfer.analysis.agreement import REWARD_COPIES, kendall_tau, run_rewards, score
 from transfer.cli import run
 from transfer.experiments.config import DEFAULT_DEMOS
 from transfer.recording.mcap_files import read_demonstrations
+from transfer.rl.policy import Policy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -187,6 +188,23 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
         ("expert (trained in transfer/CustomAnt-v0)", None),
     ]
     assert all(len(p["learned_returns"]) == 2 for p in agreement["policies"])
+    scored = agreement["policies"]
+    assert agreement["kendall_tau"] == pytest.approx(
+        [
+            kendall_tau(
+                [p["true_return"] for p in scored], [p["learned_returns"][k] for p in scored]
+            )
+            for k in (0, 1)
+        ],
+        nan_ok=True,
+    )
+    # one row by hand: seed 1's SAC on the learned reward, rolled out and scored by both rewards
+    refs, nets = run_rewards(tmp_path / "run")
+    assert refs == agreement["rewards"]
+    policy = Policy.load(stages / "2_sac_learned_reward" / "policies" / "seed-1")
+    by_hand = score(policy, nets, "disabled_ant", agreement["episodes"], agreement["seed"])
+    assert scored[1]["true_return"] == pytest.approx(by_hand.true_return)
+    assert scored[1]["learned_returns"] == pytest.approx(by_hand.learned_returns)
     assert "## Reward agreement" in (tmp_path / "run" / "report.md").read_text()
     # A copy without checkpoints, holding its rewards as files (the run copied them in), scores
     # the same with an empty registry.
@@ -289,7 +307,6 @@ def test_data_transfer_smoke_end_to_end_reusing_the_ground_truth(tmp_path, regis
     # the second agent read-out: each seed's agent of the iteration whose states came closest
     # to the expert's, saved and evaluated as the final ones are
     from transfer.common.rollouts import EVAL_SEED, evaluate
-    from transfer.rl.policy import Policy
 
     learner_done = json.loads(
         (tmp_path / "run" / "stages" / "1_ml_irl_destination" / "done.json").read_text()
@@ -537,7 +554,6 @@ def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registr
     # trained on Custom-Ant's demonstrations alone, its policies are measured there too
     from transfer.common.rollouts import EVAL_SEED
     from transfer.experiments.stages import evaluate_policies
-    from transfer.rl.policy import Policy
 
     source = results["source_agent"]
     policy = Policy.load(tmp_path / "bc" / "stages" / "1_bc_destination" / "policies" / "seed-0")
@@ -560,8 +576,8 @@ def test_a_resumed_run_keeps_every_commit_that_wrote_its_results(
     assert run(data.main, data.build_parser(), [*argv, *small, "--out", str(out)]) == 0
     first = json.loads((out / "results.json").read_text())
     assert first["project_commits"] == [first["project_commit"]]
-    policy = out / "stages" / "1_bc_destination" / "policies" / "seed-0"
-    written = {f: f.stat().st_mtime_ns for f in policy.rglob("*") if f.is_file()}
+    policies = out / "stages" / "1_bc_destination" / "policies"
+    written = {f: f.stat().st_mtime_ns for f in policies.iterdir()}
     assert written
     monkeypatch.setattr(report, "project_commit", lambda: "f" * 40)  # newer code
     capsys.readouterr()
