@@ -99,6 +99,13 @@ def test_mcap_channels_schemas_counts_and_values(recording) -> None:
         # the ROS 2 channels, read by Foxglove's own CDR decoder
         joints = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/joint_states"])]
         true = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/reward/true"])]
+        channels = {
+            t: [
+                m.data[0]
+                for _, _, _, m in reader.iter_decoded_messages(topics=[f"/reward/terms/{t}"])
+            ]
+            for t in TERMS
+        }
         (urdf_text,) = [
             m for _, _, _, m in reader.iter_decoded_messages(topics=["/robot_description"])
         ]
@@ -117,8 +124,26 @@ def test_mcap_channels_schemas_counts_and_values(recording) -> None:
     np.testing.assert_allclose(first.observation, demos.observations[0, 0], rtol=1e-6)
     np.testing.assert_allclose(first.action, demos.actions[0, 0], rtol=1e-6)
     assert first.true_reward == pytest.approx(demos.rewards[0, 0], rel=1e-6)
-    terms = {t.name: t.value for t in first.reward_terms}
-    assert sum(terms.values()) == pytest.approx(first.true_reward, abs=1e-9)
+    # every step's reward terms: on /step and on their own channels alike, summing to the true
+    # reward, and each the one the env computes when its actions are replayed
+    assert {t.name for t in first.reward_terms} == {f"reward_{t}" for t in TERMS}
+    for t in TERMS:
+        on_step = [next(x.value for x in m.reward_terms if x.name == f"reward_{t}") for m in steps]
+        np.testing.assert_array_equal(channels[t], on_step)
+    np.testing.assert_allclose(
+        sum(np.array(channels[t]) for t in TERMS), demos.rewards.ravel(), atol=1e-9
+    )
+    env, replayed = envs.make("custom_ant"), {t: [] for t in TERMS}
+    rng = np.random.default_rng(0)  # the fixture's actions again, at full precision
+    for episode in range(EPISODES):
+        env.reset(seed=7 + episode)
+        for _ in range(STEPS):
+            info = env.step(rng.uniform(-1, 1, 8))[-1]
+            for t in TERMS:
+                replayed[t].append(info[f"reward_{t}"])
+    for t in TERMS:
+        np.testing.assert_allclose(channels[t], replayed[t], rtol=1e-6, atol=1e-9, err_msg=t)
+    assert np.ptp(channels["forward"]) > 0 and np.ptp(channels["ctrl"]) > 0  # real values
     assert steps[-1].truncated and not any(m.terminated for m in steps)
     assert [t.child_frame_id for t in tf[0].transforms][:2] == ["torso", "front_left_leg"]
     torso_z = [frame.transforms[0].translation.z for frame in tf[:STEPS]]
