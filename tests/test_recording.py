@@ -30,6 +30,7 @@ from transfer.recording.mcap_files import (
     read_demonstrations,
     read_file,
 )
+from transfer.rl.policy import Policy
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODES, STEPS = 2, 500
@@ -471,6 +472,13 @@ def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, m
     assert result.returncode == 0, result.stderr
     demos = read_demonstrations(out)
     assert demos.env_id == "transfer/DisabledAnt-v0" and demos.episodes == 1
+    # the saved policy's mean actions, played in the Disabled-Ant from reset seed 0
+    policy = Policy.load(expert)
+    actions = np.stack([policy(obs) for obs in demos.observations[0]])
+    np.testing.assert_allclose(demos.actions[0], actions, rtol=1e-5, atol=1e-6)
+    replayed = collect(policy, "disabled_ant", 1, seed=0)
+    np.testing.assert_allclose(demos.rewards, replayed.rewards, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(demos.rewards, collect(policy, "custom_ant", 1, seed=0).rewards)
     _, steps, geometry, _ = read_file(out)
     with torch.no_grad():
         expected = net(torch.as_tensor(demos.observations[0], dtype=torch.float32)).numpy()
