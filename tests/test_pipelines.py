@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
-from figures import drawn_pixels
+from figures import colormap_shares, drawn_pixels
 
 from envs.ant import FEATURE_SETS, TORSO_INDICES
 from rewards.nets import RewardNet, RewardSpec
@@ -171,7 +171,10 @@ def test_reward_transfer_smoke_end_to_end(tmp_path, registry_env) -> None:
     # one timeline (no wall-clock log_time); the truth and the scales static, drawn once
     assert {name for c in chunks for name in c.timeline_names} == {"irl_iteration"}
     assert all(not c.timeline_names for c in chunks if "/learned" not in c.entity_path)
-    assert (tmp_path / "run" / "heatmaps.png").read_bytes()[:4] == b"\x89PNG"
+    filled, top = colormap_shares(
+        tmp_path / "run" / "heatmaps.png"
+    )  # every panel drawn, none constant
+    assert filled > 0.4 and top < 0.1, (filled, top)
     for episode in (
         "1_ml_irl_source/samples/iteration-2.mcap",
         "2_sac_learned_reward/final-episode.mcap",

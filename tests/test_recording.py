@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
+from figures import colormap_shares
 from mcap.reader import make_reader
 from mcap.writer import Writer as RawWriter
 from mcap_protobuf.decoder import DecoderFactory
@@ -429,7 +430,8 @@ def test_heatmap_command_logs_each_rewards_standardized_values_on_labelled_grids
         for b in batches
         for name in b.schema.names
     )
-    assert png.read_bytes()[:4] == b"\x89PNG"
+    filled, top = colormap_shares(png)  # every panel drawn, none constant
+    assert filled > 0.4 and top < 0.1, (filled, top)
     assert DEFAULT_DEMOS.exists()
 
 
