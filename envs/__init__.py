@@ -54,7 +54,7 @@ def make(name: str, **kwargs: Any) -> gym.Env:
     env_id = resolve_env_id(name)
     try:
         return gym.make(env_id, **kwargs)
-    except gym.error.DependencyNotInstalled as error:
+    except (gym.error.DependencyNotInstalled, ImportError) as error:  # a package it needs
         raise UnavailableEnvironmentError(f"{env_id} cannot be made here: {error}") from None
 
 

@@ -23,6 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes}: at least 1")
+    if args.seed < 0:
+        parser.error(f"--seed {args.seed}: at least 0")
     try:
         env = envs.make(args.env)
     except (envs.UnknownEnvironmentError, envs.UnavailableEnvironmentError) as error:

@@ -73,18 +73,48 @@ class Artifact:
         return f"{self.name}@{self.version}"
 
 
+#: What every artifact's ``reward.json`` holds, and the JSON type of each entry.
+REQUIRED = {
+    "name": str,
+    "version": int,
+    "algorithm": str,
+    "config": dict,
+    "spec": dict,
+    "inputs": str,
+    "source_env": dict,
+    "sha256": str,
+}
+REQUIRED_SOURCE = {"id": str, "observation_shape": list, "action_shape": list}
+JSON_WORDS = {str: "a string", int: "an integer", dict: "an object", list: "a list"}
+
+
+def check_metadata(metadata: Any, where: Path) -> dict[str, Any]:
+    """``metadata`` if it is a reward artifact's ``reward.json``, else ``RegistryError`` naming
+    the first entry that is missing or of the wrong type."""
+    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
+        raise RegistryError(f"{where}: not a reward artifact")
+    for document, required, prefix in (
+        (metadata, REQUIRED, ""),
+        (metadata.get("source_env"), REQUIRED_SOURCE, "source_env."),
+    ):
+        for key, kind in required.items():
+            if not isinstance(document.get(key), kind) or isinstance(document.get(key), bool):
+                raise RegistryError(
+                    f"{where}: damaged reward artifact: {prefix}{key} missing or not {JSON_WORDS[kind]}"
+                )
+    return metadata
+
+
 def load_folder(folder: Path) -> Artifact:
     """Load one artifact folder (``reward.json`` + ``reward.safetensors``: a registry version or an
     exported copy), checking its format and the weights' sha256."""
     folder = Path(folder)
-    metadata = storage.read_json(folder / METADATA)
-    if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
-        raise RegistryError(f"{folder}: not a reward artifact")
+    metadata = check_metadata(storage.read_json(folder / METADATA), folder)
     try:
         tensors, _ = storage.load_tensors(folder / WEIGHTS, metadata["sha256"])
         net = RewardNet.from_tensors(RewardSpec.from_json(metadata["spec"]), tensors)
-        return Artifact(metadata["name"], int(metadata["version"]), net, metadata)
-    except (storage.CorruptFileError, KeyError, TypeError, ValueError) as error:
+        return Artifact(metadata["name"], metadata["version"], net, metadata)
+    except (storage.CorruptFileError, KeyError, TypeError, ValueError, AttributeError) as error:
         raise RegistryError(f"{folder}: damaged reward artifact: {error}") from None
 
 
@@ -142,6 +172,7 @@ class Registry:
             "sha256": storage.sha256_bytes(data),
         }
         folder = self.root / name
+        check_metadata({**metadata, "version": 0}, folder)  # what a load will ask of it
         folder.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(dir=folder, prefix=".staging-"))
         try:
@@ -198,10 +229,7 @@ class Registry:
     def metadata(self, ref: str) -> dict[str, Any]:
         name, version = self._parse(ref)
         path = self.root / name / str(self._resolve(name, version)) / METADATA
-        metadata = storage.read_json(path)
-        if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
-            raise RegistryError(f"{path}: not a reward artifact")
-        return metadata
+        return check_metadata(storage.read_json(path), path)
 
     def path(self, ref: str) -> Path:
         name, version = self._parse(ref)

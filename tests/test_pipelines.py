@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib
 import io
 import json
@@ -26,7 +27,8 @@ from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry, load_folder
 from transfer.analysis.agreement import REWARD_COPIES, kendall_tau, run_rewards, score
 from transfer.cli import run
-from transfer.experiments.config import DEFAULT_DEMOS
+from transfer.common.rollouts import collect
+from transfer.experiments.config import DEFAULT_DEMOS, default_config
 from transfer.recording.mcap_files import read_demonstrations
 from transfer.rl.policy import Policy
 
@@ -845,7 +847,11 @@ def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
             RewardNet(RewardSpec(inputs="state", obs_dim=111, act_dim=8), seed=seed),
             algorithm="ml_irl",
             config={},
-            source_env={"id": "transfer/CustomAnt-v0"},
+            source_env={
+                "id": "transfer/CustomAnt-v0",
+                "observation_shape": [111],
+                "action_shape": [8],
+            },
         )
     args = reward.build_parser().parse_args(
         ["--reward", "ant_reward", "--out", str(tmp_path / "run")]
@@ -969,6 +975,49 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.irl", "--set", "learner.obs_indices=[0,500]", *out), "obs_indices"),
         (("transfer.expert", "--set", "sac.batch_size=-5", *out), "sac.batch_size=-5"),
     ]
+    pendulum = collect(lambda obs: np.zeros(1), "Pendulum-v1", 1, seed=0)
+    pendulum.save(tmp_path / "pendulum.safetensors")
+    cases += [  # values of the wrong type, and inputs that do not fit the environments
+        (
+            ("transfer.reward", "--set", "learner.reward_clamp=abc", *out),
+            "learner.reward_clamp=abc: expected a number or null",
+        ),
+        (
+            ("transfer.data", "--set", 'learner.reward_hidden=["a"]', *out),
+            "expected a list of integers",
+        ),
+        (("transfer.expert", "--set", "sac.target_entropy=abc", *out), "expected a number or null"),
+        (
+            (
+                "transfer.reward",
+                "--seeds",
+                "0",
+                "1",
+                "2",
+                "--reward",
+                *["pendulum_reward"] * 2,
+                *out,
+            ),
+            "one per seed (3) or one for all, not 2",
+        ),
+        (
+            ("transfer.reward", "--dst", "Pendulum-v1", "--seeds", "0", *out),
+            "the reward reads all 111 observation entries of custom_ant; Pendulum-v1 has 3",
+        ),
+        (
+            ("transfer.reward", "--demos", str(tmp_path / "pendulum.safetensors"), *out),
+            "200-step episodes of 3 observation entries; custom_ant, where the learner runs, has 500 and 111",
+        ),
+    ]
+    for name, change, message in (  # a saved configuration is checked as a new one is
+        ("bad_method", {"method": "nosuch"}, "config.json: method 'nosuch'"),
+        ("bad_seeds", {"seeds": "ab"}, 'config.json: seeds="ab": expected a list of integers'),
+        ("bad_readouts", {"readouts": ["bogus"]}, "'bogus' is not one of last"),
+    ):
+        (tmp_path / name).mkdir()
+        saved = dataclasses.asdict(default_config("reward_transfer", "smoke")) | change
+        (tmp_path / name / "config.json").write_text(json.dumps(saved))
+        cases.append((("transfer.reward", "--resume", str(tmp_path / name)), message))
     cases += [  # read-outs of the learned reward
         ((module, "--set", f"readouts={readouts}", "--out", str(tmp_path / "m")), message)
         for module, readouts, message in (

@@ -6,6 +6,7 @@ import datetime as dt
 import hashlib
 import json
 import multiprocessing
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 
+from rewards import storage
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Registry, RegistryError
 from rewards.wrappers import IncompatibleRewardError, LearnedReward
@@ -102,8 +104,29 @@ def test_damaged_weights_fail_with_a_clear_error(tmp_path, damage: str) -> None:
 def test_damaged_metadata_fails_with_a_clear_error(tmp_path) -> None:
     registry = Registry(tmp_path)
     save(registry)
-    (registry.path("pendulum") / "reward.json").write_text('{"format": "transfer.reward/1", "trunc')
-    with pytest.raises(Exception, match="not a readable JSON file"):
+    path = registry.path("pendulum") / "reward.json"
+    intact = json.loads(path.read_text())
+    for damage, message in (  # entries missing or of the wrong type: named, as a RegistryError
+        ({"source_env": {"id": "x"}}, "source_env.observation_shape missing"),
+        ({"spec": [1, 2]}, "spec missing or not an object"),
+        ({"algorithm": None}, "algorithm missing or not a string"),
+        ({"version": "1"}, "version missing or not an integer"),
+    ):
+        path.write_text(json.dumps(intact | damage))
+        for read in (registry.load, registry.metadata):
+            with pytest.raises(RegistryError, match=re.escape(message)):
+                read("pendulum")
+    with pytest.raises(RegistryError, match=r"source_env\.action_shape missing"):
+        registry.save(
+            "half",
+            net(),
+            algorithm="x",
+            config={},
+            source_env={"id": "x", "observation_shape": [3]},
+        )
+    assert not (tmp_path / "half").exists()  # refused before anything is written
+    path.write_text('{"format": "transfer.reward/1", "trunc')
+    with pytest.raises(storage.CorruptFileError, match="not a readable JSON file"):
         registry.load("pendulum")
     result = subprocess.run(
         [sys.executable, "-m", "rewards", "--root", str(tmp_path), "show", "pendulum"],

@@ -44,6 +44,7 @@ from transfer.common.rollouts import (
     collect,
     evaluate,
 )
+from transfer.experiments.config import env_shape
 from transfer.rl.sac import SAC, SACConfig
 
 
@@ -107,6 +108,7 @@ def main(args) -> int:
     config = settings.sac
     config.compile = not args.eager
     config.check("sac.")
+    env_shape(args.env)  # one SAC can learn in, before any work
     latest = latest_checkpoint(out / "checkpoints")
     if latest is not None:
         agent = SAC.load(latest / "sac")

@@ -37,7 +37,7 @@ from transfer.analysis.attribution import (
     markdown,
     per_state,
 )
-from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
+from transfer.cli import ArgumentParser, UsageError, check_output_file, non_negative, positive, run
 from transfer.common.rollouts import INSPECT_SEED, Demonstrations, rollout
 from transfer.methods import stage_label
 
@@ -187,8 +187,7 @@ def main(args) -> int:
     run_dir = args.run_dir.resolve()
     if not (run_dir / "config.json").is_file():
         raise UsageError(f"{args.run_dir}: not a run folder (no config.json)")
-    if args.rrd is not None and not args.rrd.parent.is_dir():
-        raise UsageError(f"--rrd {args.rrd}: no folder {args.rrd.parent}")
+    check_output_file(args.rrd, "--rrd", ".rrd")
     torch.set_num_threads(1)
     config = run_config(run_dir)
     if not 0 <= args.member < len(config["seeds"]):

@@ -16,6 +16,7 @@ from pathlib import Path
 import envs
 from rewards import storage
 from rewards.registry import Registry, RegistryError
+from rewards.wrappers import IncompatibleRewardError, check_compatible
 from transfer.cli import (
     ArgumentParser,
     UsageError,
@@ -47,7 +48,6 @@ def main(args) -> int:
         raise UsageError(str(error)) from None
     env = envs.make(args.env)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    env.close()
     if (policy.sizes[0], policy.act_dim) != (obs_dim, act_dim):
         raise UsageError(
             f"{stem}: a policy of {policy.sizes[0]} observations and {policy.act_dim} actions, "
@@ -57,9 +57,11 @@ def main(args) -> int:
     if args.reward is not None:
         try:
             artifact = Registry().load(args.reward)
-        except RegistryError as error:
+            check_compatible(artifact.metadata, env.observation_space, env.action_space)
+        except (RegistryError, IncompatibleRewardError) as error:
             raise UsageError(str(error)) from None
         learned, reference = recorded_reward(artifact.net), artifact.ref
+    env.close()
     with TrajectoryWriter(
         args.out,
         envs.resolve_env_id(args.env),

@@ -58,10 +58,6 @@ def build_parser() -> ArgumentParser:
 def main(args) -> int:
     import torch
 
-    if args.reward and args.resume is None:
-        load_rewards(
-            args.reward, args.dst
-        )  # refuse an unusable reward before creating the run folder
     config, run_dir = resolve(args, "reward_transfer")
     torch.set_num_threads(config.threads)
     pipeline = Run(config, run_dir, progress=not args.no_progress, prog=args.prog)

@@ -27,11 +27,14 @@ from transfer.experiments.config import (
     TUNING_SEEDS,
     ConfigError,
     PipelineConfig,
+    check_config,
     complete_config,
     config_from_json,
     default_config,
+    env_shape,
 )
 from transfer.experiments.folders import load_demos
+from transfer.experiments.stages import load_rewards
 from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
 
@@ -117,6 +120,11 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
             raise UsageError(f"--resume {run_dir}: {error}") from None
         if config.kind != kind:
             raise UsageError(f"--resume {run_dir}: that is a {config.kind} run")
+        try:  # what a fresh run checks before its folder is made, before any work resumes
+            check_config(config)
+        except ConfigError as error:
+            raise UsageError(f"--resume {run_dir}: config.json: {error}") from None
+        check_inputs(config)
         return config, run_dir
     if kind == "data_transfer" and envs.resolve_env_id(args.src) == envs.resolve_env_id(args.dst):
         raise UsageError("data transfer needs different --src and --dst")
@@ -131,10 +139,8 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
         raise UsageError(
             f"{run_dir} already exists: pass --resume {run_dir} to continue it, or another --out"
         )
-    if not getattr(args, "reward", None):
-        if not Path(args.demos).is_file():
-            raise UsageError(f"--demos {args.demos}: no such file")
-        load_demos(str(args.demos), args.demo_episodes)  # one-line error now rather than later
+    if not getattr(args, "reward", None) and not Path(args.demos).is_file():
+        raise UsageError(f"--demos {args.demos}: no such file")
     config = default_config(
         kind,
         args.budget,
@@ -149,9 +155,40 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
     )
     apply_settings(config, args.set, REFUSED)
     complete_config(config)
+    check_inputs(config)
     run_dir.mkdir(parents=True, exist_ok=True)
     storage.atomic_write_json(run_dir / "config.json", asdict(config))
     return config, run_dir
+
+
+def check_inputs(config: PipelineConfig) -> None:
+    """What a run reads besides its settings, checked before any work (``UsageError``): the
+    demonstrations fit the environment the learner runs in; the reward a reward transfer trains
+    on (learned from all observation entries, or the registry's: one per seed or one for all)
+    reads what the destination gives."""
+    if config.reward:
+        if len(config.reward) not in (1, len(config.seeds)):
+            raise UsageError(
+                f"--reward: one per seed ({len(config.seeds)}) or one for all, "
+                f"not {len(config.reward)}"
+            )
+        load_rewards(config.reward, config.dst)  # each fits the destination's spaces
+        return
+    learner_env = config.src if config.kind == "reward_transfer" else config.dst
+    obs_dim, horizon = env_shape(learner_env)
+    dst_obs, _ = env_shape(config.dst)
+    if config.kind == "reward_transfer" and not config.learner.obs_indices and obs_dim != dst_obs:
+        raise UsageError(
+            f"the reward reads all {obs_dim} observation entries of {config.src}; {config.dst} "
+            f"has {dst_obs} (set learner.obs_indices to entries both have)"
+        )
+    demos = load_demos(config.demos, config.demo_episodes)
+    if demos.observations.shape[1:] != (horizon, obs_dim):
+        _, length, entries = demos.observations.shape
+        raise UsageError(
+            f"--demos {config.demos}: {length}-step episodes of {entries} observation entries; "
+            f"{learner_env}, where the learner runs, has {horizon} and {obs_dim}"
+        )
 
 
 def reward_versions(refs: list[str]) -> list[str]:

@@ -11,13 +11,14 @@ import dataclasses
 import json
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
+
+import gymnasium as gym
 
 import assets
 import envs
 from envs.ant import FEATURE_SETS, TORSO_INDICES
-from transfer.common.structs import from_dict
+from transfer.common.structs import convert, describe, from_dict, matches, type_error
 from transfer.errors import ConfigError, TransferError
 from transfer.learners import METHODS
 from transfer.learners.base import READOUTS
@@ -215,14 +216,13 @@ def apply_override(config: Any, dotted: str, value: str) -> None:
                 f"--set {dotted}={value}: a list of indices, all, or one of {', '.join(sorted(FEATURE_SETS))}"
             )
         parsed = FEATURE_SETS.get(parsed)
-    current = getattr(target, name)
-    if isinstance(current, tuple) and isinstance(parsed, list):
-        parsed = tuple(parsed)
-    if isinstance(current, float) and isinstance(parsed, int) and not isinstance(parsed, bool):
-        parsed = float(parsed)
-    if current is not None and parsed is not None and type(parsed) is not type(current):
-        raise ConfigError(f"--set {dotted}: expected a {type(current).__name__}, got {value!r}")
-    setattr(target, name, tuple(parsed) if name == "obs_indices" and parsed is not None else parsed)
+    hint = typing.get_type_hints(type(target))[name]
+    if dataclasses.is_dataclass(getattr(target, name)):
+        raise ConfigError(f"--set {dotted}: a group of settings; set its entries ({dotted}.KEY)")
+    parsed = convert(hint, parsed)
+    if not matches(hint, parsed):
+        raise ConfigError(f"--set {dotted}={value}: expected {describe(hint)}")
+    setattr(target, name, parsed)
 
 
 def default_config(kind: str, budget: str, **fields: Any) -> PipelineConfig:
@@ -342,6 +342,8 @@ def check_config(config: PipelineConfig) -> None:
     """Refuse, before any work, a configuration the run would fail on later (``ConfigError``):
     environments that cannot be made, seeds, schedule, read-outs, every learner and SAC setting
     in its range, observation entries that exist in the environments the reward reads."""
+    if error := type_error(config):
+        raise ConfigError(error)
     if config.kind not in KINDS:
         raise ConfigError(f"kind={config.kind!r}: one of {', '.join(KINDS)}")
     shapes = {role: env_shape(getattr(config, role)) for role in ("src", "dst")}
@@ -380,7 +382,7 @@ def check_config(config: PipelineConfig) -> None:
             raise ConfigError(
                 f"learner.obs_indices: {config.dst} has {shapes['dst'][0]} observation entries"
             )
-        if not Path(config.demos).is_file():
+        if not assets.locate(config.demos).is_file():  # a shipped file moved with its run
             raise ConfigError(f"demos {config.demos}: no such file")
     config.sac.check("sac.")
     check_readouts(config)
@@ -413,6 +415,8 @@ def env_shape(name: str) -> tuple[int, int]:
         shape = env.observation_space.shape
         if shape is None or len(shape) != 1 or env.spec.max_episode_steps is None:
             raise ConfigError(f"{name}: needs flat observations and a fixed episode length")
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ConfigError(f"{name}: SAC needs continuous (Box) actions")
         return int(shape[0]), int(env.spec.max_episode_steps)
     finally:
         env.close()

@@ -47,16 +47,18 @@ class Run:
     def __init__(self, config: PipelineConfig, run_dir: Path, progress: bool, prog: str) -> None:
         self.config, self.dir, self.progress = config, run_dir, progress
         # Every command that worked on the run, the one that started it first.
-        commands = run_dir / "commands.json"
-        self.commands = [
-            *(storage.read_json(commands) if commands.exists() else []),
-            shlex.join([*prog.split(), *sys.argv[1:]]),
-        ]
+        commands, wall = run_dir / "commands.json", run_dir / "wall_time.json"
+        earlier = storage.read_json(commands) if commands.exists() else []
+        if not isinstance(earlier, list) or not all(isinstance(c, str) for c in earlier):
+            raise ExperimentError(f"{commands}: not a list of commands")
+        seconds = storage.read_json(wall) if wall.exists() else {"seconds": 0.0}
+        if not isinstance(seconds, dict) or type(seconds.get("seconds")) not in (int, float):
+            raise ExperimentError(f"{wall}: not a record of seconds")
+        self.previous_wall_time = float(seconds["seconds"])
+        self.commands = [*earlier, shlex.join([*prog.split(), *sys.argv[1:]])]
         storage.atomic_write_json(commands, self.commands)
         self.log = write_jsonl(run_dir / "metrics.jsonl")
         self.started = time.time()
-        wall = run_dir / "wall_time.json"
-        self.previous_wall_time = storage.read_json(wall)["seconds"] if wall.exists() else 0.0
 
     def wall_time(self) -> float:
         """Seconds of work on this run, over every process that worked on it; saved at every

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 from rewards import storage
 from transfer.common.metrics import read_jsonl
+from transfer.common.structs import type_error
 from transfer.errors import TransferError
 
 if TYPE_CHECKING:
@@ -156,6 +157,8 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     if unknown := set(document) - SPEC_KEYS:
         raise SweepError(f"unknown spec keys {sorted(unknown)}; a spec has {sorted(SPEC_KEYS)}")
     experiments = document.get("experiments", ["reward"])
+    if not isinstance(experiments, list) or not all(isinstance(e, str) for e in experiments):
+        raise SweepError(f"experiments must be a list of some of {sorted(EXPERIMENTS)}")
     if not experiments or set(experiments) - set(EXPERIMENTS):
         raise SweepError(f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}")
     from transfer.experiments.config import BUDGETS, TUNING_SEEDS
@@ -164,36 +167,51 @@ def parse_spec(document: dict[str, Any]) -> Sweep:
     if budget not in BUDGETS:
         raise SweepError(f"budget must be one of {sorted(BUDGETS)}, got {budget!r}")
     seeds = document.get("seeds", list(TUNING_SEEDS))
-    if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) for s in seeds):
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or len(set(seeds)) != len(seeds)
+        or not all(isinstance(s, int) for s in seeds)
+    ):
         raise SweepError(f"seeds must be distinct integers, got {seeds}")
     population = document.get("population", False)
     if not isinstance(population, bool) and not (isinstance(population, int) and population > 0):
         raise SweepError(
             f"population is true, false or a number of seeds per run, got {population!r}"
         )
+    settings = document.get("set", {})
+    if not isinstance(settings, dict):
+        raise SweepError("set is a table of settings (KEY = VALUE)")
     grid = document.get("grid", {})
-    if not all(isinstance(v, list) and v for v in grid.values()):
-        raise SweepError("every grid entry is a non-empty list of values")
+    if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
+        raise SweepError("grid is a table whose every entry is a non-empty list of values")
     variants = document.get("variants", [])
-    for variant in variants:
-        if (
-            not {"name", "set"} <= set(variant) <= {"name", "set", "experiments"}
-            or not variant["name"]
-        ):
-            raise SweepError(
-                "every variant has a name, a set of settings and optionally its experiments, nothing else"
-            )
-        if not set(variant.get("experiments", experiments)) <= set(experiments):
-            raise SweepError(
-                f"variant {variant['name']}: its experiments must be some of {experiments}"
-            )
-    sweep = Sweep(
-        list(experiments), budget, list(seeds), population, document.get("set", {}), grid, variants
-    )
+    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
+        raise SweepError("variants is a list of tables ([[variants]])")
+    if error := _variant_error(variants, experiments):
+        raise SweepError(error)
+    sweep = Sweep(list(experiments), budget, list(seeds), population, settings, grid, variants)
     for name, overrides, kinds in sweep.settings():
         for experiment in kinds:
             check_setting(name, overrides, experiment, sweep)
     return sweep
+
+
+def _variant_error(variants: list[Any], experiments: list[str]) -> str | None:
+    """What is wrong with a spec's variants, or None."""
+    for variant in variants:
+        if (
+            not isinstance(variant, dict)
+            or not {"name", "set"} <= set(variant) <= {"name", "set", "experiments"}
+            or not isinstance(variant["name"], str)
+            or not variant["name"]
+            or not isinstance(variant["set"], dict)
+        ):
+            return "every variant has a name, a set of settings and optionally its experiments, nothing else"
+        chosen = variant.get("experiments", experiments)
+        if not isinstance(chosen, list) or not set(chosen) <= set(experiments):
+            return f"variant {variant['name']}: its experiments must be some of {experiments}"
+    return None
 
 
 def setting_config(
@@ -279,6 +297,8 @@ def prepare(folder: Path, sweep: Sweep) -> list[Cell]:
     path = folder / "sweep.json"
     if path.exists():
         previous = storage.read_json(path)
+        if not isinstance(previous, dict):
+            raise SweepError(f"{path}: not a sweep of this version")
         if previous.get("sweep") != document["sweep"]:
             raise SweepError(f"{folder} holds another sweep; run this one in another folder")
     else:
@@ -308,6 +328,8 @@ def load(folder: Path) -> tuple[Sweep, list[Cell]]:
         sweep = Sweep(**document["sweep"])
     except (KeyError, TypeError):
         raise SweepError(f"{path}: not a sweep of this version") from None
+    if error := type_error(sweep) or _variant_error(sweep.variants, sweep.experiments):
+        raise SweepError(f"{path}: not a sweep of this version ({error})")
     return sweep, sweep.cells()
 
 
