@@ -183,10 +183,20 @@ def test_unknown_name_is_a_clear_exception() -> None:
         envs.make("cusotm_ant")
 
 
+def test_an_env_whose_package_is_missing_is_unavailable_not_an_import_error(monkeypatch) -> None:
+    def missing(*args, **kwargs):
+        raise ImportError("No module named 'shimmy'")
+
+    monkeypatch.setattr(envs.gym, "make", missing)
+    with pytest.raises(envs.UnavailableEnvironmentError, match="cannot be made here: No module"):
+        envs.make("Pendulum-v1")
+
+
 def test_bad_input_on_the_command_lines_is_one_line_exit_2() -> None:
     for args, message in (
         (("envs", "--env", "nope"), "unknown environment 'nope'"),
         (("envs", "--episodes", "0"), "--episodes 0: at least 1"),
+        (("envs", "--seed", "-1"), "--seed -1: at least 0"),
         (("envs.build_models", "--bogus"), "unrecognized arguments: --bogus"),
     ):
         result = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True)

@@ -987,6 +987,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
             "expected a list of integers",
         ),
         (("transfer.expert", "--set", "sac.target_entropy=abc", *out), "expected a number or null"),
+        (("transfer.expert", "--env", "CartPole-v1", *out), "SAC needs continuous (Box) actions"),
         (
             (
                 "transfer.reward",

@@ -456,6 +456,13 @@ def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, m
         config={},
         source_env={"id": "transfer/CustomAnt-v0", "observation_shape": [111], "action_shape": [8]},
     )
+    Registry().save(
+        "pend",
+        RewardNet(RewardSpec(inputs="state", obs_dim=3, act_dim=1, hidden=(4,)), seed=0),
+        algorithm="ml_irl",
+        config={},
+        source_env={"id": "Pendulum-v1", "observation_shape": [3], "action_shape": [1]},
+    )
     expert = ROOT / "assets" / "experts" / "custom_ant" / "policy"
     out = tmp_path / "expert.mcap"
 
@@ -492,6 +499,18 @@ def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, m
         ((str(expert), "--env", "custom_ant", "--out", str(tmp_path / "x.txt")), ".mcap"),
         ((str(expert), "--env", "custom_ant", "--out", str(tmp_path)), "a folder, not a file"),
         ((str(expert), "--env", "Pendulum-v1", "--out", str(tmp_path / "p.mcap")), "has 3 and 1"),
+        (
+            (
+                str(expert),
+                "--env",
+                "custom_ant",
+                "--out",
+                str(tmp_path / "p.mcap"),
+                "--reward",
+                "pend",
+            ),
+            "reads observations of shape (3,)",
+        ),
     ):
         result = record(*args)
         assert result.returncode == 2 and message in result.stderr, (args, result.stderr)

@@ -335,6 +335,36 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
     assert not (tmp_path / "x").exists()  # refused before the sweep folder is made
 
 
+@pytest.mark.parametrize(
+    ("document", "message"),
+    [
+        ({"set": "x"}, "set is a table of settings"),
+        ({"grid": [1]}, "grid is a table"),
+        ({"experiments": 5}, "experiments must be a list"),
+        ({"seeds": 5}, "seeds must be distinct integers"),
+        ({"variants": 5}, "variants is a list of tables"),
+        ({"variants": [{"name": "a", "set": "x"}]}, "every variant has a name, a set"),
+        ({"variants": [{"name": 1, "set": {}}]}, "every variant has a name, a set"),
+    ],
+)
+def test_a_spec_of_the_wrong_shape_is_a_sweep_error(document, message) -> None:
+    with pytest.raises(SweepError, match=message):
+        parse_spec(document)
+
+
+def test_a_sweep_folder_of_the_wrong_shape_is_refused_by_every_command(tmp_path) -> None:
+    from transfer.experiments.sweeps import load, prepare
+
+    (tmp_path / "sweep.json").write_text("[]")
+    with pytest.raises(SweepError, match="not a sweep of this version"):
+        prepare(tmp_path, parse_spec({"seeds": [0]}))
+    (tmp_path / "sweep.json").write_text(
+        json.dumps({"sweep": {"experiments": ["reward"], "budget": "quick", "seeds": "ab"}})
+    )
+    with pytest.raises(SweepError, match='seeds="ab": expected a list of integers'):
+        load(tmp_path)
+
+
 def test_cells_option_keeps_the_matching_cells_in_the_sweeps_order() -> None:
     from transfer.experiments.sweeps import select
 
