@@ -361,7 +361,7 @@ def test_a_sweep_folder_of_the_wrong_shape_is_refused_by_every_command(tmp_path)
     (tmp_path / "sweep.json").write_text(
         json.dumps({"sweep": {"experiments": ["reward"], "budget": "quick", "seeds": "ab"}})
     )
-    with pytest.raises(SweepError, match='seeds="ab": expected a list of integers'):
+    with pytest.raises(SweepError, match='seeds must be distinct integers, got "ab"'):
         load(tmp_path)
 
 

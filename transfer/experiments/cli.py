@@ -163,9 +163,8 @@ def resolve(args, kind: str) -> tuple[PipelineConfig, Path]:
 
 def check_inputs(config: PipelineConfig) -> None:
     """What a run reads besides its settings, checked before any work (``UsageError``): the
-    demonstrations fit the environment the learner runs in; the reward a reward transfer trains
-    on (learned from all observation entries, or the registry's: one per seed or one for all)
-    reads what the destination gives."""
+    demonstrations fit the environment the learner runs in; the registry's rewards a reward
+    transfer trains on (one per seed or one for all) read what the destination gives."""
     if config.reward:
         if len(config.reward) not in (1, len(config.seeds)):
             raise UsageError(
@@ -175,13 +174,7 @@ def check_inputs(config: PipelineConfig) -> None:
         load_rewards(config.reward, config.dst)  # each fits the destination's spaces
         return
     learner_env = config.src if config.kind == "reward_transfer" else config.dst
-    obs_dim, horizon = env_shape(learner_env)
-    dst_obs, _ = env_shape(config.dst)
-    if config.kind == "reward_transfer" and not config.learner.obs_indices and obs_dim != dst_obs:
-        raise UsageError(
-            f"the reward reads all {obs_dim} observation entries of {config.src}; {config.dst} "
-            f"has {dst_obs} (set learner.obs_indices to entries both have)"
-        )
+    obs_dim, horizon = env_shape(learner_env)  # cached by check_config
     demos = load_demos(config.demos, config.demo_episodes)
     if demos.observations.shape[1:] != (horizon, obs_dim):
         _, length, entries = demos.observations.shape

@@ -8,6 +8,7 @@ its dotted path in the nested dataclasses (``learner.reward_lr``, ``sac.batch_si
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import typing
 from dataclasses import dataclass, field
@@ -377,10 +378,15 @@ def check_config(config: PipelineConfig) -> None:
         learner_env = "src" if config.kind == "reward_transfer" else "dst"
         obs_dim, horizon = shapes[learner_env]
         METHODS[config.method].check_config(config.learner, obs_dim, horizon)
-        indices = config.learner.obs_indices
-        if config.kind == "reward_transfer" and indices and max(indices) >= shapes["dst"][0]:
+        indices, dst_obs = config.learner.obs_indices, shapes["dst"][0]
+        if config.kind == "reward_transfer" and indices and max(indices) >= dst_obs:
             raise ConfigError(
-                f"learner.obs_indices: {config.dst} has {shapes['dst'][0]} observation entries"
+                f"learner.obs_indices: {config.dst} has {dst_obs} observation entries"
+            )
+        if config.kind == "reward_transfer" and not indices and obs_dim != dst_obs:
+            raise ConfigError(
+                f"the reward reads all {obs_dim} observation entries of {config.src}; {config.dst} "
+                f"has {dst_obs} (set learner.obs_indices to entries both have)"
             )
         if not assets.locate(config.demos).is_file():  # a shipped file moved with its run
             raise ConfigError(f"demos {config.demos}: no such file")
@@ -404,9 +410,11 @@ def check_readouts(config: PipelineConfig) -> None:
         raise ConfigError(f"{given}: read-outs of a reward that a reward transfer learns only")
 
 
+@functools.cache
 def env_shape(name: str) -> tuple[int, int]:
     """(observation entries, episode length) of an environment, made once to be sure it can
-    be: ``ConfigError`` for an unknown name or a missing dependency."""
+    be: ``ConfigError`` for an unknown name or a missing dependency. Cached: every check of a
+    run asks, and the answer is fixed by the environment's registration."""
     try:
         env = envs.make(name)
     except (envs.UnknownEnvironmentError, envs.UnavailableEnvironmentError) as error:

@@ -154,47 +154,57 @@ def safe(name: str) -> str:
 
 def parse_spec(document: dict[str, Any]) -> Sweep:
     """A ``Sweep`` from a spec document, every setting checked against the pipelines' config."""
+    from transfer.experiments.config import TUNING_SEEDS
+
     if unknown := set(document) - SPEC_KEYS:
         raise SweepError(f"unknown spec keys {sorted(unknown)}; a spec has {sorted(SPEC_KEYS)}")
-    experiments = document.get("experiments", ["reward"])
-    if not isinstance(experiments, list) or not all(isinstance(e, str) for e in experiments):
-        raise SweepError(f"experiments must be a list of some of {sorted(EXPERIMENTS)}")
-    if not experiments or set(experiments) - set(EXPERIMENTS):
-        raise SweepError(f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}")
-    from transfer.experiments.config import BUDGETS, TUNING_SEEDS
-
-    budget = document.get("budget", "quick")
-    if budget not in BUDGETS:
-        raise SweepError(f"budget must be one of {sorted(BUDGETS)}, got {budget!r}")
-    seeds = document.get("seeds", list(TUNING_SEEDS))
-    if (
-        not isinstance(seeds, list)
-        or not seeds
-        or len(set(seeds)) != len(seeds)
-        or not all(isinstance(s, int) for s in seeds)
-    ):
-        raise SweepError(f"seeds must be distinct integers, got {seeds}")
-    population = document.get("population", False)
-    if not isinstance(population, bool) and not (isinstance(population, int) and population > 0):
-        raise SweepError(
-            f"population is true, false or a number of seeds per run, got {population!r}"
-        )
-    settings = document.get("set", {})
-    if not isinstance(settings, dict):
-        raise SweepError("set is a table of settings (KEY = VALUE)")
-    grid = document.get("grid", {})
-    if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
-        raise SweepError("grid is a table whose every entry is a non-empty list of values")
-    variants = document.get("variants", [])
-    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
-        raise SweepError("variants is a list of tables ([[variants]])")
-    if error := _variant_error(variants, experiments):
+    sweep = Sweep(
+        experiments=document.get("experiments", ["reward"]),
+        budget=document.get("budget", "quick"),
+        seeds=document.get("seeds", list(TUNING_SEEDS)),
+        population=document.get("population", False),
+        common=document.get("set", {}),
+        grid=document.get("grid", {}),
+        variants=document.get("variants", []),
+    )
+    if error := shape_error(sweep):
         raise SweepError(error)
-    sweep = Sweep(list(experiments), budget, list(seeds), population, settings, grid, variants)
     for name, overrides, kinds in sweep.settings():
         for experiment in kinds:
             check_setting(name, overrides, experiment, sweep)
     return sweep
+
+
+def shape_error(sweep: Sweep) -> str | None:
+    """What is wrong with the shape of a sweep's fields (a spec's, or a sweep folder's
+    ``sweep.json``), or None; the settings themselves are checked by ``check_setting``."""
+    from transfer.experiments.config import BUDGETS
+
+    experiments, seeds, population = sweep.experiments, sweep.seeds, sweep.population
+    if not isinstance(experiments, list) or not all(isinstance(e, str) for e in experiments):
+        return f"experiments must be a list of some of {sorted(EXPERIMENTS)}"
+    if not experiments or set(experiments) - set(EXPERIMENTS):
+        return f"experiments must be some of {sorted(EXPERIMENTS)}, got {experiments}"
+    if not isinstance(sweep.budget, str) or sweep.budget not in BUDGETS:
+        return f"budget must be one of {sorted(BUDGETS)}, got {sweep.budget!r}"
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or len(set(seeds)) != len(seeds)
+        or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+    ):
+        return f"seeds must be distinct integers, got {json.dumps(seeds)}"
+    if not isinstance(population, bool) and not (isinstance(population, int) and population > 0):
+        return f"population is true, false or a number of seeds per run, got {population!r}"
+    if not isinstance(sweep.common, dict):
+        return "set is a table of settings (KEY = VALUE)"
+    if not isinstance(sweep.grid, dict) or not all(
+        isinstance(v, list) and v for v in sweep.grid.values()
+    ):
+        return "grid is a table whose every entry is a non-empty list of values"
+    if not isinstance(sweep.variants, list):
+        return "variants is a list of tables ([[variants]])"
+    return _variant_error(sweep.variants, experiments) or type_error(sweep)
 
 
 def _variant_error(variants: list[Any], experiments: list[str]) -> str | None:
@@ -328,7 +338,7 @@ def load(folder: Path) -> tuple[Sweep, list[Cell]]:
         sweep = Sweep(**document["sweep"])
     except (KeyError, TypeError):
         raise SweepError(f"{path}: not a sweep of this version") from None
-    if error := type_error(sweep) or _variant_error(sweep.variants, sweep.experiments):
+    if error := shape_error(sweep):
         raise SweepError(f"{path}: not a sweep of this version ({error})")
     return sweep, sweep.cells()
 
