@@ -989,6 +989,10 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.expert", "--set", "sac.target_entropy=abc", *out), "expected a number or null"),
         (("transfer.expert", "--env", "CartPole-v1", *out), "SAC needs continuous (Box) actions"),
         (
+            ("transfer.irl", "--demos", str(tmp_path / "pendulum.safetensors"), *out),
+            "demonstrations have 200-step episodes, transfer/CustomAnt-v0 has 500",
+        ),
+        (
             (
                 "transfer.reward",
                 "--seeds",

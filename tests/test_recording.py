@@ -251,6 +251,17 @@ def test_view_opens_on_a_tracked_robot_and_plots_each_reward_on_its_own_axis(
     )
     assert result.returncode == 0, result.stderr
     assert "no display found" in result.stdout and (tmp_path / "episode.rrd").exists()
+    (tmp_path / "blocked.mcap").write_bytes(path.read_bytes())
+    (tmp_path / "blocked.rrd").mkdir()  # where the recording would go without a display
+    refused = subprocess.run(
+        [sys.executable, "-m", "transfer.view", str(tmp_path / "blocked.mcap")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    assert refused.returncode == 2 and "blocked.rrd: a folder, not a file" in refused.stderr
+    assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     entities = chunks(tmp_path / "episode.rrd")
     for prefix in ("", "compare/"):
         np.testing.assert_allclose(
@@ -385,6 +396,16 @@ def test_heatmap_command_logs_each_rewards_standardized_values_on_labelled_grids
         )
         assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
         assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
+    (tmp_path / "heatmap-ant_reward-1.rrd").mkdir()  # where the heatmaps go by default
+    refused = subprocess.run(
+        [sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    assert refused.returncode == 2 and "heatmap-ant_reward-1.rrd: a folder" in refused.stderr
+    assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
     entities = chunks(rrd)
     demos = load_demos(str(DEFAULT_DEMOS))
     rewards = {"learned": net_reward(Registry().load("ant_reward@1").net), "true": state_reward}

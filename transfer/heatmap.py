@@ -47,6 +47,9 @@ def main(args) -> int:
         artifact = registry.load(args.reward)
     except RegistryError as error:
         raise UsageError(str(error)) from None
+    if args.png is None and args.save is None:
+        args.save = Path(f"heatmap-{artifact.name}-{artifact.version}.rrd")
+        check_output_file(args.save, "without --save or --png, the heatmaps go to", ".rrd")
     if artifact.net.spec.inputs != "state":
         raise UsageError(
             f"{artifact.ref} is r(s, a): heatmaps over states need a state-only reward"
@@ -65,8 +68,6 @@ def main(args) -> int:
     except UnknownFeatureError as error:
         raise UsageError(str(error)) from None
     learned, truth = slices.evaluate(net_reward(artifact.net)), slices.evaluate(state_reward)
-    if args.png is None and args.save is None:
-        args.save = Path(f"heatmap-{artifact.name}-{artifact.version}.rrd")
     if args.save is not None:
         rec = rr.RecordingStream(APP_ID, recording_id=f"heatmap-{artifact.ref}")
         rec.set_log_time_enabled(False)

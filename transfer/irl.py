@@ -18,6 +18,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -112,10 +113,11 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
-def expert_dataset(args, resuming: bool) -> Demonstrations:
-    """The run's demonstrations, recorded in ``OUT/demos.json`` at its start and kept on resume."""
-    record = args.out / "demos.json"
+def expert_dataset(args, resuming: bool) -> tuple[Demonstrations, dict[str, Any]]:
+    """The run's demonstrations and their record for ``OUT/demos.json``: on resume, those the
+    run started with."""
     if resuming:  # runs from before the record drew from every episode
+        record = args.out / "demos.json"
         saved = (
             storage.read_json(record)
             if record.exists()
@@ -125,12 +127,9 @@ def expert_dataset(args, resuming: bool) -> Demonstrations:
             raise UsageError(
                 f"{args.out} was started with --demo-episodes {saved['episodes'] or 'all'}"
             )
-        return load_demos(saved["demos"], saved["episodes"])
+        return load_demos(saved["demos"], saved["episodes"]), saved
     episodes = 1 if args.demo_episodes is None else args.demo_episodes
-    demos = load_demos(str(args.demos), episodes)
-    args.out.mkdir(parents=True, exist_ok=True)
-    storage.atomic_write_json(record, {"demos": str(args.demos), "episodes": episodes})
-    return demos
+    return load_demos(str(args.demos), episodes), {"demos": str(args.demos), "episodes": episodes}
 
 
 def learner_config(args) -> LearnerConfig:
@@ -157,7 +156,7 @@ def main(args) -> int:
     torch.set_num_threads(args.threads)
     latest = latest_checkpoint(out / "checkpoints")
     config = None if latest is not None else learner_config(args)
-    demos = expert_dataset(args, resuming=latest is not None)
+    demos, record = expert_dataset(args, resuming=latest is not None)
     if latest is not None:
         try:
             learner = METHODS[args.method].load(latest, demos)
@@ -165,10 +164,12 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
-        try:
+        try:  # checks the demonstrations against the env before anything is written
             learner = METHODS[args.method](args.env, demos, args.seeds, config)
         except ValueError as error:
             raise UsageError(str(error)) from None
+        out.mkdir(parents=True, exist_ok=True)
+        storage.atomic_write_json(out / "demos.json", record)
     log = write_jsonl(out / "metrics.jsonl")
     started = time.time()
 

@@ -297,6 +297,7 @@ def main(args) -> int:
     save = args.save
     if save is None and not has_display():
         save = args.file.with_suffix(".rrd")
+        check_output_file(save, "without a display, the recording goes to", ".rrd")
     rec = rr.RecordingStream(APP_ID, recording_id=str(args.file.resolve()))
     rec.set_log_time_enabled(False)  # deterministic files
     try:
