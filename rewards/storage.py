@@ -17,7 +17,7 @@ import json
 import os
 import struct
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,14 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 
 _META_KEY = "json"
+Key = str | tuple[str, ...]  # a field of a JSON document: a dotted path, or its parts
+JSON_NAMES = {
+    dict: "an object",
+    list: "a list",
+    str: "a string",
+    int: "a number",
+    float: "a number",
+}
 
 
 class CorruptFileError(ValueError):
@@ -67,11 +75,39 @@ def atomic_write_json(path: Path, document: Any) -> None:
     atomic_write_bytes(path, (json.dumps(document, indent=2, sort_keys=True) + "\n").encode())
 
 
-def read_json(path: Path) -> Any:
+def read_json(path: Path, expect: Mapping[Key, type | tuple[type, ...]] | None = None) -> Any:
+    """A JSON file's document. With ``expect``: a JSON object holding each key of ``expect``
+    with a value of its type (``check_fields``), so that a damaged file is one error here and
+    not a traceback where a value is used."""
     try:
-        return json.loads(Path(path).read_text())
+        document = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise CorruptFileError(f"{path}: not a readable JSON file ({error})") from None
+    if expect is not None:
+        check_fields(document, expect, str(path))
+    return document
+
+
+def check_fields(
+    document: Any, expect: Mapping[Key, type | tuple[type, ...]], source: str
+) -> dict[str, Any]:
+    """``document``, a JSON object holding each key of ``expect`` with a value of its type(s);
+    a key is a dotted path into nested objects (``"final.step"``), or a tuple of its parts
+    where a part may hold a dot. ``CorruptFileError`` naming ``source`` otherwise."""
+    if not isinstance(document, dict):
+        raise CorruptFileError(f"{source}: not a JSON object")
+    for key, kind in expect.items():
+        parts = key.split(".") if isinstance(key, str) else key
+        value = document
+        for part in parts:
+            if not isinstance(value, dict) or part not in value:
+                raise CorruptFileError(f"{source}: no {'.'.join(parts)}")
+            value = value[part]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+            wanted = " or ".join(dict.fromkeys(JSON_NAMES.get(k, k.__name__) for k in kinds))
+            raise CorruptFileError(f"{source}: {'.'.join(parts)} is not {wanted}")
+    return document
 
 
 def tensors_to_bytes(tensors: dict[str, torch.Tensor], meta: dict[str, Any] | None = None) -> bytes:

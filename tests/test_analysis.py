@@ -222,6 +222,51 @@ def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
         )
 
 
+def test_a_hand_damaged_run_file_is_one_error_naming_it_in_tables_and_sweep_status(
+    tmp_path,
+) -> None:
+    from rewards.storage import CorruptFileError
+    from transfer.experiments.sweeps import last_return
+
+    finals = {"2_sac_learned_reward": [1.0, 2.0, 3.0], "3_sac_true_reward": [4.0, 5.0, 6.0]}
+    damages = (
+        ("agreement.json", {"taus": []}, "agreement.json: no kendall_tau"),
+        ("stages/3_sac_true_reward/done.json", {"final": 3}, "done.json: no final.deterministic"),
+        ("results.json", [], "results.json: not a JSON object"),
+        ("config.json", "seeds", "config.json: seeds is not a list"),
+    )
+    for number, (name, content, message) in enumerate(damages):
+        run = fake_run(tmp_path / f"run{number}", "reward_transfer", finals)
+        if content == "seeds":
+            content = json.loads((run / "config.json").read_text()) | {"seeds": 5}
+        (run / name).write_text(json.dumps(content))
+        with pytest.raises(CorruptFileError, match=message):
+            run_rows(run)
+    result = subprocess.run(
+        [sys.executable, "-m", "transfer.table", str(tmp_path / "run0")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert result.returncode == 2 and "no kendall_tau" in result.stderr
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    # a finished cell whose results lack the headline's numbers: its status line says so
+    results = {"headline": "SAC on the learned reward", "results": {}}
+    (tmp_path / "run0" / "results.json").write_text(json.dumps(results))
+    assert last_return(tmp_path / "run0").startswith("(unreadable: ")
+    assert "no SAC on the learned reward.deterministic.method_mean" in last_return(
+        tmp_path / "run0"
+    )
+    results["results"] = {
+        results["headline"]: {"deterministic": {"method_mean": 1.5, "ratio": 0.5}}
+    }
+    (tmp_path / "run0" / "results.json").write_text(json.dumps(results))
+    assert (
+        last_return(tmp_path / "run0")
+        == "SAC on the learned reward: 1.5 (0.50 of the ground truth)"
+    )
+
+
 def test_runs_that_differ_only_in_their_seeds_merge_into_one_row(tmp_path) -> None:
     per_seed = [
         fake_run(

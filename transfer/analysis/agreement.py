@@ -130,9 +130,9 @@ def run_rewards(run_dir: Path) -> tuple[list[str], list[RewardNet]]:
     """A run's learned rewards (``load_run_reward``): the references of ``rewards.json``, or of
     ``--reward`` for a run that transferred registry rewards."""
     if (run_dir / "rewards.json").exists():
-        refs = storage.read_json(run_dir / "rewards.json")["rewards"]
+        refs = storage.read_json(run_dir / "rewards.json", {"rewards": list})["rewards"]
     else:
-        refs = storage.read_json(run_dir / "config.json").get("reward") or []
+        refs = storage.read_json(run_dir / "config.json", {}).get("reward") or []
     if not refs:
         raise AgreementError(f"{run_dir}: no learned rewards (is the run finished?)")
     return refs, [load_run_reward(run_dir, ref).net for ref in refs]
@@ -151,7 +151,7 @@ def stage_policies(stage: Path, seeds: Sequence[int], baselines: Path) -> list[P
     """A finished stage's final policies: its ``policies/`` files, those of the baseline it
     reused (in ``baselines/``, beside the run folder), or (runs from before those files) its
     last checkpoint's, which are then saved as its ``policies/``; None when none is left."""
-    done = storage.read_json(stage / "done.json")
+    done = storage.read_json(stage / "done.json", {})
     baseline = baselines / Path(done.get("reused_from", "none")).name
     for folder in (stage / "policies", baseline / "policies"):
         if all((folder / f"seed-{s}.json").exists() for s in seeds):
@@ -266,7 +266,7 @@ def expert_policy(demos: Path, env: gym.Env) -> tuple[tuple[str, None, Policy] |
     if not demos.exists() or not policy_file.with_suffix(".json").exists():
         return None, f"expert: no policy beside {demos}, not scored"
     policy = Policy.load(policy_file)
-    meta = storage.read_json(policy_file.with_suffix(".json"))  # transfer.expert records its env_id
+    meta = storage.read_json(policy_file.with_suffix(".json"), {})  # with the expert's env_id
     fits = policy.sizes[0] == int(np.prod(env.observation_space.shape)) and policy.act_dim == int(
         np.prod(env.action_space.shape)
     )

@@ -23,6 +23,12 @@ from transfer.errors import TransferError
 from transfer.methods import METHOD_LABELS, readouts
 
 NOT_SETTINGS = {"kind", "budget", "seeds", "demos", "reward", "threads"}
+KINDS = ("reward_transfer", "data_transfer")
+#: What the tables read of a run's files (``storage.check_fields``): a hand-damaged file is one
+#: ``CorruptFileError``.
+CONFIG_FIELDS = {"budget": str, "seeds": list, "method": str, "readouts": list}
+FINAL = {"final.deterministic": list}
+POINT = {"step": int, "deterministic": list}
 #: Settings that change how a run is observed or computed, or add a labelled read-out (its own
 #: table row), not what it learns.
 NOT_LEARNING = {
@@ -114,8 +120,10 @@ def matched_steps(learner: Path, truth: Path) -> list[float] | None:
     ground truth for its own 250k, so its final ratio mixes the reward's quality with five times
     the experience). The curve's points are deterministic evaluations on the final one's seeds
     but of ``schedule.curve_episodes`` episodes (not ``eval_episodes``); None without a point."""
-    steps = storage.read_json(truth / "done.json")["final"]["step"]
-    curve = storage.read_json(learner / "done.json").get("curve") or []
+    steps = storage.read_json(truth / "done.json", {"final.step": int})["final"]["step"]
+    curve = storage.read_json(learner / "done.json", {}).get("curve") or []
+    for number, point in enumerate(curve):
+        storage.check_fields(point, POINT, f"{learner / 'done.json'}: curve[{number}]")
     points = [p for p in curve if p["step"] <= steps]
     return points[-1]["deterministic"] if points else None
 
@@ -127,35 +135,36 @@ def run_rows(run_dir: Path, matched: bool = False) -> list[Row]:
     if not (run_dir / "config.json").is_file():
         raise TableError(f"{run_dir}: not a run folder (no config.json)")
     config = storage.read_json(run_dir / "config.json")
-    if config.get("kind") not in ("reward_transfer", "data_transfer"):
+    if not isinstance(config, dict) or config.get("kind") not in KINDS:
         raise TableError(f"{run_dir}: not a transfer run folder")
+    storage.check_fields(config, CONFIG_FIELDS, str(run_dir / "config.json"))
     stages = {p.name.split("_", 1)[-1]: p for p in sorted((run_dir / "stages").glob("*_*"))}
     truth = stages.get("sac_true_reward")
     if truth is None or not (truth / "done.json").is_file():
         raise TableError(f"{run_dir}: the ground-truth stage is not finished")
-    ground_truth = storage.read_json(truth / "done.json")["final"]["deterministic"]
+    ground_truth = storage.read_json(truth / "done.json", FINAL)["final"]["deterministic"]
     agreement = run_dir / "agreement.json"
-    taus = storage.read_json(agreement)["kendall_tau"] if agreement.is_file() else []
+    expect = {"kendall_tau": list}
+    taus = storage.read_json(agreement, expect)["kendall_tau"] if agreement.is_file() else []
     taus = [t for t in taus if t == t]  # NaN where a reward ranked nothing
     results = run_dir / "results.json"
-    commit = storage.read_json(results).get("project_commit") if results.is_file() else None
+    commit = storage.read_json(results, {}).get("project_commit") if results.is_file() else None
     rows = []
     labels = readouts(config["kind"], config["method"], config["readouts"])
     learner = stages.get(f"{config['method']}_destination")
     for number, (stage, label) in enumerate(labels.items()):
         if stage == "closest":  # the learner stage's agents closest to the expert's states
-            picked = (
-                storage.read_json(learner / "done.json").get("closest")
-                if learner is not None and (learner / "done.json").is_file()
-                else None
-            )
+            done = learner / "done.json" if learner is not None else None
+            picked = storage.read_json(done, {}).get("closest") if done and done.is_file() else None
             if not picked:
                 continue
-            final = picked["final"]["deterministic"]
+            final = storage.check_fields(picked, FINAL, f"{done}: closest")["final"][
+                "deterministic"
+            ]
         elif stage not in stages or not (stages[stage] / "done.json").is_file():
             continue
         else:
-            final = storage.read_json(stages[stage] / "done.json")["final"]["deterministic"]
+            final = storage.read_json(stages[stage] / "done.json", FINAL)["final"]["deterministic"]
         # transfer.agreement scores the headline's rewards: every data-transfer read-out's,
         # only the first read-out's of a reward transfer
         scored = taus and stage != "closest" and (config["kind"] == "data_transfer" or number == 0)

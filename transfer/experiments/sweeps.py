@@ -477,23 +477,45 @@ def cell_state(folder: Path) -> str:
 
 
 def last_return(folder: Path) -> str:
-    """The last true return the cell's run logged: an evaluation, else the learner's agent."""
+    """The last true return the cell's run logged: an evaluation, else the learner's agent;
+    for a cell whose files are damaged, what is wrong with them."""
+    try:
+        return _last_return(folder)
+    except storage.CorruptFileError as error:
+        return f"(unreadable: {error})"
+
+
+def _last_return(folder: Path) -> str:
     metrics = folder / "metrics.jsonl"
     if (folder / "results.json").exists():
-        results = storage.read_json(folder / "results.json")
-        summary = results["results"][results["headline"]]["deterministic"]
-        return f"{results['headline']}: {summary['method_mean']:.1f} ({summary['ratio']:.2f} of the ground truth)"
+        results = storage.read_json(folder / "results.json", {"headline": str, "results": dict})
+        headline = results["headline"]
+        where = (headline, "deterministic")
+        storage.check_fields(
+            results["results"],
+            {(*where, "method_mean"): (int, float), (*where, "ratio"): (int, float)},
+            f"{folder / 'results.json'}: results",
+        )
+        summary = results["results"][headline]["deterministic"]
+        return (
+            f"{headline}: {summary['method_mean']:.1f} ({summary['ratio']:.2f} of the ground truth)"
+        )
     if not metrics.exists():
         return ""
     config = folder / "config.json"
     saved = storage.read_json(config) if config.exists() else {}
     schedule = saved.get("schedule", {}) if isinstance(saved, dict) else {}
+    schedule = schedule if isinstance(schedule, dict) else {}
     total = schedule.get("irl_iterations", "?")
     last, destination = "", False  # once a destination SAC evaluates, the learner is done
     rates: deque[float] = deque(maxlen=ETA_WINDOW)
     for record in read_jsonl(metrics):
+        if not isinstance(record, dict):
+            continue
         if record.get("event") == "evaluation":
-            mean = sum(record["deterministic"]) / len(record["deterministic"])
+            if not (values := record.get("deterministic")) or not isinstance(values, list):
+                continue  # a record without returns shows nothing
+            mean = sum(values) / len(values)
             if "iteration" in record:  # the learner's agent, evaluated in the learner's env
                 last = f"{record.get('stage', '')} iteration {record['iteration']}/{total}: agent {mean:.1f}"
             else:  # a destination SAC
