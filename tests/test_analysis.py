@@ -226,7 +226,7 @@ def test_a_hand_damaged_run_file_is_one_error_naming_it_in_tables_and_sweep_stat
     tmp_path,
 ) -> None:
     from rewards.storage import CorruptFileError
-    from transfer.experiments.sweeps import last_return
+    from transfer.experiments.sweeps.status import last_return
 
     finals = {"2_sac_learned_reward": [1.0, 2.0, 3.0], "3_sac_true_reward": [4.0, 5.0, 6.0]}
     damages = (

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from figures import drawn_pixels
 
-from transfer.experiments.sweeps import SweepError, parse_spec
-from transfer.experiments.sweeps import status as sweep_status
+from transfer.experiments.sweeps.spec import SweepError, parse_spec
+from transfer.experiments.sweeps.status import status as sweep_status
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.xdist_group("ray")  # one worker, so one Ray head for the module
@@ -353,7 +353,7 @@ def test_a_spec_of_the_wrong_shape_is_a_sweep_error(document, message) -> None:
 
 
 def test_a_sweep_folder_of_the_wrong_shape_is_refused_by_every_command(tmp_path) -> None:
-    from transfer.experiments.sweeps import load, prepare
+    from transfer.experiments.sweeps.spec import load, prepare
 
     (tmp_path / "sweep.json").write_text("[]")
     with pytest.raises(SweepError, match="not a sweep of this version"):
@@ -366,7 +366,7 @@ def test_a_sweep_folder_of_the_wrong_shape_is_refused_by_every_command(tmp_path)
 
 
 def test_cells_option_keeps_the_matching_cells_in_the_sweeps_order() -> None:
-    from transfer.experiments.sweeps import select
+    from transfer.experiments.sweeps.spec import select
 
     spec = parse_spec(
         {
@@ -392,7 +392,7 @@ def test_a_cell_another_driver_holds_is_skipped_and_not_reported_failed(
     import fcntl
 
     from transfer import sweep as command
-    from transfer.experiments import sweeps
+    from transfer.experiments.sweeps import execution as sweeps
 
     cell = tmp_path / "cells" / "reward-seed0"
     cell.mkdir(parents=True)
@@ -440,7 +440,7 @@ def test_a_sweep_whose_started_cells_this_code_would_configure_otherwise_is_refu
     tmp_path,
 ) -> None:
     from transfer.experiments.cli import resolve
-    from transfer.experiments.sweeps import EXPERIMENTS, check_defaults, prepare
+    from transfer.experiments.sweeps.spec import EXPERIMENTS, check_defaults, prepare
     from transfer.reward import build_parser
 
     spec = parse_spec(
@@ -489,7 +489,7 @@ def test_grid_values_split_at_the_commas_outside_brackets() -> None:
 def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_return(
     tmp_path,
 ) -> None:
-    from transfer.experiments.sweeps import last_return
+    from transfer.experiments.sweeps.status import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()
@@ -504,7 +504,7 @@ def test_status_shows_a_running_cells_iteration_of_its_total_and_its_agents_retu
 
 
 def test_status_shows_a_destination_sacs_step_of_its_total(tmp_path) -> None:
-    from transfer.experiments.sweeps import last_return
+    from transfer.experiments.sweeps.status import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()
@@ -521,7 +521,7 @@ def test_status_shows_a_destination_sacs_step_of_its_total(tmp_path) -> None:
 def test_status_labels_the_learners_evaluated_agent_and_keeps_the_destination_once_it_started(
     tmp_path,
 ) -> None:
-    from transfer.experiments.sweeps import last_return
+    from transfer.experiments.sweeps.status import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()
@@ -543,7 +543,7 @@ def test_status_labels_the_learners_evaluated_agent_and_keeps_the_destination_on
 
 
 def test_status_bounds_the_time_the_learner_stage_has_left_by_its_recent_sac_rate(tmp_path) -> None:
-    from transfer.experiments.sweeps import last_return
+    from transfer.experiments.sweeps.status import last_return
 
     cell = tmp_path / "cell"
     cell.mkdir()
@@ -566,7 +566,7 @@ def test_status_bounds_the_time_the_learner_stage_has_left_by_its_recent_sac_rat
 
 
 def test_status_of_a_failed_cell_ends_with_the_last_line_of_its_log(tmp_path) -> None:
-    from transfer.experiments.sweeps import failure
+    from transfer.experiments.sweeps.status import failure
 
     cell = tmp_path / "cell"
     assert failure(cell) == ""  # no log yet

@@ -51,18 +51,17 @@ from pathlib import Path
 from typing import Any
 
 from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
-from transfer.experiments.sweeps import (
-    CELL_BUSY,
+from transfer.experiments.sweeps.execution import CELL_BUSY, execute
+from transfer.experiments.sweeps.report import report
+from transfer.experiments.sweeps.spec import (
     EXPERIMENTS,
     SweepError,
     check_defaults,
-    execute,
     parse_spec,
     prepare,
-    report,
     select,
-    status,
 )
+from transfer.experiments.sweeps.status import status
 
 
 def build_parser() -> ArgumentParser:

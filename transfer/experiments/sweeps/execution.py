@@ -1,0 +1,134 @@
+"""A sweep's cells run as Ray tasks of one CPU each, a lock per cell, and a finished cell made
+small.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+from transfer.experiments.sweeps.spec import Cell, Sweep
+
+CELL_BUSY = 75  # EX_TEMPFAIL: another driver's worker holds the cell's lock and is running it
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGKILL when the process that started it dies (Linux), so that a killed
+    Ray worker or driver leaves no orphaned run writing into the cell's folder."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def run_cell(folder: str, command: list[str]) -> int:
+    """Run (or resume) one cell's pipeline command; its exit code, 0 at once when finished.
+    Executed by a Ray worker; a lock on ``NAME.lock`` keeps two workers off one cell, so that
+    two drivers can share a sweep: a worker finding the cell locked returns ``CELL_BUSY``."""
+    folder_path = Path(folder)
+    with open(f"{folder}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return CELL_BUSY
+        if (folder_path / "results.json").exists():
+            return 0
+        if (folder_path / "config.json").exists():
+            command = [sys.executable, "-m", command[2], "--resume", folder, "--no-progress"]
+        else:
+            command = [sys.executable, *command[1:]]
+        with open(f"{folder}.log", "a") as log:
+            code = subprocess.run(
+                command,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                preexec_fn=_die_with_parent,
+                check=False,
+            ).returncode
+        failed = Path(f"{folder}.failed")
+        if code:
+            failed.write_text(f"exit code {code}; see {folder}.log\n")
+        else:
+            failed.unlink(missing_ok=True)
+            finalize(folder_path)
+        return code
+
+
+def finalize(folder: Path) -> None:
+    """Make a finished cell small: checkpoints, recordings and heatmap streams removed, its
+    metrics log compressed (its final policies stay in ``stages/*/policies``, its learned rewards
+    in ``reward_artifacts/NAME``, where the pipeline copied them)."""
+    import shutil
+
+    for stage in (folder / "stages").glob("*"):
+        shutil.rmtree(stage / "checkpoints", ignore_errors=True)
+        shutil.rmtree(stage / "samples", ignore_errors=True)
+        for stream in (*stage.glob("*.mcap"), *stage.glob("*.rrd")):
+            stream.unlink()
+    metrics = folder / "metrics.jsonl"
+    if metrics.exists():  # kept, compressed: about a fifth of the size
+        import gzip
+
+        with open(metrics, "rb") as source, gzip.open(f"{metrics}.gz", "wb") as target:
+            shutil.copyfileobj(source, target)
+        metrics.unlink()
+
+
+def execute(
+    folder: Path,
+    sweep: Sweep,
+    cells: list[Cell],
+    address: str | None,
+    parallel: int | None,
+    progress: bool,
+) -> dict[str, int]:
+    """Every unfinished cell as a Ray task; returns each cell's exit code."""
+    import ray
+    from tqdm import tqdm
+
+    todo = [c for c in cells if not (folder / "cells" / c.name / "results.json").exists()]
+    if not todo:
+        return {}
+    options = {"address": address} if address else {"num_cpus": parallel or os.cpu_count()}
+    # Workers of an existing cluster do not inherit this shell's environment: pass what matters.
+    passed = {
+        k: os.environ[k]
+        for k in ("TRANSFER_REWARDS_DIR", "XDG_DATA_HOME", "CXX")
+        if k in os.environ
+    }
+    ray.init(
+        **options,
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        runtime_env={"env_vars": passed},
+    )
+    try:
+        task = ray.remote(num_cpus=1, max_retries=3)(run_cell)
+        pending = {
+            task.remote(
+                str(folder / "cells" / c.name), c.command(folder / "cells" / c.name, sweep.budget)
+            ): c
+            for c in todo
+        }
+        codes = {}
+        with tqdm(
+            total=len(cells),
+            initial=len(cells) - len(todo),
+            unit="run",
+            desc="sweep",
+            disable=not progress,
+        ) as bar:
+            while pending:
+                (done,), _ = ray.wait(list(pending), num_returns=1)
+                cell = pending.pop(done)
+                codes[cell.name] = ray.get(done)
+                bar.update(1)
+                bar.set_postfix(failed=sum(1 for v in codes.values() if v not in (0, CELL_BUSY)))
+        return codes
+    finally:
+        ray.shutdown()
