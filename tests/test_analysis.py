@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from commands import in_process
 from figures import drawn_pixels
 
 from envs.ant import TORSO_INDICES
@@ -211,15 +212,8 @@ def test_table_command_refuses_an_unfinished_run_in_one_line(tmp_path) -> None:
         ((tmp_path / "done", "--learning-at", "0,100"), "iterations start at 1"),
         ((tmp_path / "done", "--learning-at", "100"), "no metrics.jsonl"),
     ):
-        result = subprocess.run(
-            [sys.executable, "-m", "transfer.table", *map(str, args)],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-        )
-        assert (
-            result.returncode == 2 and message in result.stderr and result.stderr.count("\n") == 1
-        )
+        code, stderr = in_process("transfer.table", *map(str, args), progress_flag=False)
+        assert code == 2 and message in stderr and stderr.count("\n") == 1, (args, stderr)
 
 
 def test_a_hand_damaged_run_file_is_one_error_naming_it_in_tables_and_sweep_status(

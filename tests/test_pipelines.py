@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
+from commands import in_process
 from figures import colormap_shares, drawn_pixels
 
 from envs.ant import FEATURE_SETS, TORSO_INDICES
@@ -861,19 +862,6 @@ def test_registry_rewards_are_pinned_to_the_version_the_run_starts_with(
         "ant_reward@2"
     ]  # a later version 3 will not change what a resume loads
     assert json.loads((run_dir / "config.json").read_text())["reward"] == ["ant_reward@2"]
-
-
-def in_process(module: str, *args: str) -> tuple[int, str]:
-    """A command's exit code and stderr, run in this process through ``transfer.cli.run`` as
-    ``python -m module`` runs it (a fraction of a second instead of a fresh interpreter)."""
-    commands = importlib.import_module(module)
-    stderr = io.StringIO()
-    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = run(commands.main, commands.build_parser(), ["--no-progress", *args])
-        except SystemExit as error:  # argparse's own errors
-            code = error.code
-    return code, stderr.getvalue()
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> None:
