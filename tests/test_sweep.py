@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from commands import in_process
 from figures import drawn_pixels
 
 from transfer.experiments.sweeps.spec import SweepError, parse_spec
@@ -314,7 +315,8 @@ def test_status_piped_into_a_reader_that_leaves_stops_without_a_traceback() -> N
     assert stderr == ""
 
 
-def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
+def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> None:
+    monkeypatch.setenv("TRANSFER_REWARDS_DIR", registry_env["TRANSFER_REWARDS_DIR"])
     (tmp_path / "bad.toml").write_text("budget = [")
     for args, message in (
         (("run", str(tmp_path / "missing.toml")), "no such sweep spec"),
@@ -329,10 +331,14 @@ def test_sweep_bad_input_is_one_line_exit_2(tmp_path, registry_env) -> None:
         (("run", "--out", str(tmp_path / "bad.toml")), "a file, not a folder"),
         (("run", "--cells", "data-*", "--out", str(tmp_path / "x")), "matches no cell"),
     ):
-        result = sweep(*args, env=registry_env)
-        assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
-        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+        code, stderr = in_process("transfer.sweep", *args, progress_flag=False)
+        assert code == 2 and message in stderr, (args, stderr)
+        assert stderr.count("\n") == 1 and "Traceback" not in stderr
     assert not (tmp_path / "x").exists()  # refused before the sweep folder is made
+    # and as a user runs it: a fresh interpreter, the same one line
+    result = sweep("run", str(tmp_path / "bad.toml"), env=registry_env)
+    assert result.returncode == 2 and "not TOML" in result.stderr
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
 
 
 @pytest.mark.parametrize(
