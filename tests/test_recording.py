@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
+from commands import in_process
 from figures import colormap_shares
 from mcap.reader import make_reader
 from mcap.writer import Writer as RawWriter
@@ -387,15 +388,11 @@ def test_heatmap_command_logs_each_rewards_standardized_values_on_labelled_grids
         (("--png", str(tmp_path / "h.jpg")), "a .png file"),
         (("--save", str(tmp_path)), "a folder, not a file"),
     ):
-        refused = subprocess.run(
-            [sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1", *args],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            env={**os.environ},
+        code, stderr = in_process(
+            "transfer.heatmap", "--reward", "ant_reward@1", *args, progress_flag=False
         )
-        assert refused.returncode == 2 and message in refused.stderr, (args, refused.stderr)
-        assert refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
+        assert code == 2 and message in stderr, (args, stderr)
+        assert stderr.count("\n") == 1 and "Traceback" not in stderr
     (tmp_path / "heatmap-ant_reward-1.rrd").mkdir()  # where the heatmaps go by default
     refused = subprocess.run(
         [sys.executable, "-m", "transfer.heatmap", "--reward", "ant_reward@1"],
@@ -533,7 +530,7 @@ def test_record_command_plays_a_saved_policy_with_its_learned_reward(tmp_path, m
             "reads observations of shape (3,)",
         ),
     ):
-        result = record(*args)
-        assert result.returncode == 2 and message in result.stderr, (args, result.stderr)
-        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+        code, stderr = in_process("transfer.record", *args, progress_flag=False)
+        assert code == 2 and message in stderr, (args, stderr)
+        assert stderr.count("\n") == 1 and "Traceback" not in stderr
     assert not (tmp_path / "p.mcap").exists()  # refused before a file is started
