@@ -912,11 +912,17 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
             {"dst": "disabled_ant", "seeds": [0], "demos": "none", "reward": ["pendulum_reward"]}
         )
     )
+    (tmp_path / "damaged").mkdir()
+    (tmp_path / "damaged" / "config.json").write_text(
+        json.dumps({"dst": "disabled_ant", "seeds": "ab", "demos": "none"})
+    )
     cases += [
         (("transfer.reward", "--seeds", "3", "3", "--out", str(tmp_path / "z")), "each seed once"),
         (("transfer.agreement", str(tmp_path)), "not a run folder"),
         (("transfer.agreement", str(tmp_path / "exists")), "not a transfer run folder"),
         (("transfer.agreement", str(unfinished)), "no policies to score"),
+        (("transfer.agreement", str(tmp_path / "damaged")), "config.json: seeds is not a list"),
+        (("transfer.inspect", str(tmp_path / "damaged")), "config.json: seeds is not a list"),
         (
             ("transfer.reward", "--method", "nope", "--out", str(tmp_path / "m")),
             "invalid choice: 'nope'",

@@ -184,7 +184,8 @@ def run_config(run_dir: Path) -> dict[str, Any]:
         raise AgreementError(
             f"{run_dir}: not a transfer run folder (config.json lacks dst, seeds or demos)"
         )
-    return config
+    expect = {"dst": str, "seeds": list, "demos": str}
+    return storage.check_fields(config, expect, str(Path(run_dir) / "config.json"))
 
 
 def run_agreement(
