@@ -564,8 +564,8 @@ def test_bc_runs_in_data_transfer_as_a_policy_without_a_reward(tmp_path, registr
     source = results["source_agent"]
     policy = Policy.load(tmp_path / "bc" / "stages" / "1_bc_destination" / "policies" / "seed-0")
     assert source["env"] == "transfer/CustomAnt-v0"
-    assert source["final"] == evaluate_policies([policy], "custom_ant", 1, EVAL_SEED)
-    assert source["final"] != evaluate_policies([policy], "disabled_ant", 1, EVAL_SEED)
+    assert source["final"] == evaluate_policies([policy], [0], "custom_ant", 1, EVAL_SEED)
+    assert source["final"] != evaluate_policies([policy], [0], "disabled_ant", 1, EVAL_SEED)
     assert "In transfer/CustomAnt-v0 itself, BC's agent ended at" in report
 
 

@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import envs
@@ -35,6 +34,7 @@ from transfer.cli import (
     run,
     say,
 )
+from transfer.common import seeding
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import (
@@ -44,6 +44,7 @@ from transfer.common.rollouts import (
     collect,
     evaluate,
 )
+from transfer.common.seeding import Stream
 from transfer.experiments.config import env_shape
 from transfer.rl.sac import SAC, SACConfig
 
@@ -126,9 +127,7 @@ def main(args) -> int:
         agent.learn(
             min(args.eval_every, args.steps - agent.steps), log=log, progress=not args.no_progress
         )
-        returns = evaluate(
-            agent.policy(0), args.env, args.eval_episodes, seed=EXPERT_CURVE_SEED + agent.steps
-        )
+        returns = evaluate(agent.policy(0), args.env, args.eval_episodes, seed=EXPERT_CURVE_SEED)
         progress["curve"].append(
             {
                 "step": agent.steps,
@@ -161,7 +160,7 @@ def main(args) -> int:
         "project_version": __version__,
     }
     policy.save(out / "policy", extra=meta)
-    rng = np.random.default_rng(args.seed)
+    rng = seeding.rng(args.seed, Stream.EVAL_NOISE, EXPERT_FINAL_SEED)
     deterministic = evaluate(policy, args.env, args.final_episodes, seed=EXPERT_FINAL_SEED)
     stochastic = evaluate(
         lambda o: policy(o, deterministic=False, rng=rng),

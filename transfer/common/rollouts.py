@@ -20,9 +20,10 @@ DEMO_FIELDS = ("observations", "actions", "rewards", "next_observations")
 
 # First reset seeds of each kind of episode (episode k is reset with SEED + k): fixed, apart
 # from one another and from the seeds that training draws, so that every method and run is read
-# out on the same starts and no read-out reuses another's episodes.
+# out on the same starts and no read-out reuses another's episodes. Action noise and every other
+# draw come from the named streams of ``transfer.common.seeding``.
 EXPERT_CURVE_SEED = 10_000
-"""``transfer.expert``'s learning curve (plus the step it is measured at)"""
+"""``transfer.expert``'s learning curve (every point on the same starts)"""
 EXPERT_FINAL_SEED = 20_000
 """``transfer.expert``'s final evaluation"""
 EXPERT_DEMO_SEED = 30_000

@@ -22,15 +22,18 @@ from typing import Any
 
 import envs
 from rewards import storage
-from transfer import __version__
 from transfer.experiments.config import PipelineConfig
 from transfer.experiments.folders import Run
 from transfer.experiments.stages import train_and_evaluate
 
+#: Raised whenever the ground truth's training or evaluation changes, so that no cache made
+#: by other code is reused (2: stochastic evaluations on the named ``Stream.EVAL_NOISE``).
+BASELINE_FORMAT = 2
+
 
 def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
     """What the ground-truth baseline depends on: the destination, seeds, the destination
-    SAC's settings, threads, the steps and evaluations of the schedule, the project's version;
+    SAC's settings, threads, the steps and evaluations of the schedule, ``BASELINE_FORMAT``;
     nothing the learner does."""
     schedule = cfg.schedule
     return {
@@ -42,7 +45,7 @@ def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
         "eval_every": schedule.eval_every,
         "eval_episodes": schedule.eval_episodes,
         "curve_episodes": schedule.curve_episodes,
-        "version": __version__,
+        "format": BASELINE_FORMAT,
     }
 
 

@@ -32,8 +32,10 @@ from transfer.analysis.agreement import (
     save_policies,
     score,
 )
+from transfer.common import seeding
 from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, PICK_SEED, RECORD_SEED, Demonstrations, evaluate
+from transfer.common.seeding import Stream
 from transfer.experiments.config import MODES, ExperimentError
 from transfer.experiments.folders import Run
 from transfer.learners import METHODS, Learner
@@ -55,18 +57,19 @@ from transfer.rl.sac import SAC
 
 def evaluate_members(agent: SAC, env: str, episodes: int, seed: int) -> dict[str, list[float]]:
     """Deterministic and stochastic true returns of every member (mean over ``episodes``)."""
-    return evaluate_policies([agent.policy(m) for m in range(agent.n)], env, episodes, seed)
+    policies = [agent.policy(m) for m in range(agent.n)]
+    return evaluate_policies(policies, agent.seeds, env, episodes, seed)
 
 
 def evaluate_policies(
-    policies: list[Policy], env: str, episodes: int, seed: int, members: list[int] | None = None
+    policies: list[Policy], seeds: list[int], env: str, episodes: int, seed: int
 ) -> dict[str, list[float]]:
-    """Deterministic and stochastic true returns of each policy (mean over ``episodes``), the
-    stochastic ones on its member's own stream (``members``: whose policies these are; by
-    default 0, 1, ...)."""
+    """Deterministic and stochastic true returns of each policy (mean over ``episodes``, reset
+    with ``seed + k``), the stochastic ones with the action noise of the seed the policy was
+    trained from (``seeds``), so that a policy reads out the same alone or among others."""
     det, sto = [], []
-    for member, policy in zip(members or range(len(policies)), policies, strict=True):
-        rng = np.random.default_rng([seed, member])
+    for policy, trained_from in zip(policies, seeds, strict=True):
+        rng = seeding.rng(trained_from, Stream.EVAL_NOISE, seed)
         det.append(float(evaluate(policy, env, episodes, seed=seed).mean()))
         sto.append(
             float(
@@ -117,20 +120,16 @@ def recorded_reward(net: nets.RewardNet) -> Callable[[np.ndarray, np.ndarray], f
     return reward
 
 
-#: Second word of the ``np.random.SeedSequence([seed, RESTART_STREAM, r])`` that seeds restart r.
-RESTART_STREAM = 3
 #: Episodes on which each restart's deterministic policy is scored by its learned reward.
 PICK_EPISODES = 5
 
 
 def restart_seeds(seeds: list[int], restarts: int) -> list[int]:
     """The destination SAC's population when each learned reward trains ``restarts`` SACs:
-    restart 0 is the seeds themselves, restart r of seed s is seeded from (s, RESTART_STREAM, r);
-    member r * len(seeds) + i is restart r on reward i."""
+    restart 0 is the seeds themselves, restart r of seed s is seeded from its ``Stream.RESTART``
+    stream; member r * len(seeds) + i is restart r on reward i."""
     derived = [
-        int(np.random.SeedSequence([s, RESTART_STREAM, r]).generate_state(1)[0])
-        for r in range(1, restarts)
-        for s in seeds
+        seeding.derived_seed(s, Stream.RESTART, r) for r in range(1, restarts) for s in seeds
     ]
     return list(seeds) + derived
 
@@ -309,7 +308,8 @@ def learner_stage(
                 policy=f"{cfg.method} agent (stochastic)",
                 iteration=learner.iteration,
             ) as recorder:
-                policy, rng = learner.agent.policy(0), np.random.default_rng(learner.iteration)
+                policy = learner.agent.policy(0)
+                rng = seeding.rng(cfg.seeds[0], Stream.RECORD_NOISE, learner.iteration)
                 evaluate(
                     lambda o: policy(o, deterministic=False, rng=rng),
                     env,
@@ -406,7 +406,7 @@ def policies_in_env(run: Run, stage: str, trained_in: str, env: str) -> dict[str
     cfg = run.config
     folder = run.stage_dir(trained_in) / "policies"
     policies = [Policy.load(folder / f"seed-{seed}") for seed in cfg.seeds]
-    final = evaluate_policies(policies, env, cfg.schedule.eval_episodes, EVAL_SEED)
+    final = evaluate_policies(policies, cfg.seeds, env, cfg.schedule.eval_episodes, EVAL_SEED)
     return run.finish(stage, {"env": envs.resolve_env_id(env), "final": final})
 
 
@@ -432,7 +432,11 @@ def closest_agents(
     )
     again = [m for m, k in enumerate(learner.closest.iteration) if k + 1 != learner.iteration]
     fresh = evaluate_policies(
-        [policies[m] for m in again], evaluate_env, cfg.schedule.eval_episodes, EVAL_SEED, again
+        [policies[m] for m in again],
+        [learner.agent.seeds[m] for m in again],
+        evaluate_env,
+        cfg.schedule.eval_episodes,
+        EVAL_SEED,
     )
     final = {"step": learner.agent.steps}
     for mode, values in fresh.items():

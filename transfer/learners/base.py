@@ -57,7 +57,9 @@ from tqdm import tqdm
 from rewards.nets import RewardNet, RewardSpec
 from rewards.registry import Artifact, Registry, project_commit
 from transfer.analysis.agreement import step_correlation
+from transfer.common import seeding
 from transfer.common.rollouts import Demonstrations, collect
+from transfer.common.seeding import Stream
 from transfer.errors import ConfigError
 from transfer.learners.checkpoints import (
     load_optimizer,
@@ -71,8 +73,6 @@ from transfer.rl.buffers import Batch
 from transfer.rl.policy import Policy
 from transfer.rl.sac import SAC
 
-#: Second words of the ``np.random.default_rng([seed, STREAM])`` streams of a member.
-EXPERT_STREAM, FRESH_STREAM = 1, 2
 #: What a learner can export (see the module docstring); ``last`` is the default.
 READOUTS = ("last", "average", "standardized", "closest", "oracle")
 
@@ -170,16 +170,16 @@ class RewardLearner:
             clamp=cfg.reward_clamp,
             **(expert_normalization(demos, cfg.obs_indices) if cfg.reward_input_norm else {}),
         )
-        self.rngs = [np.random.default_rng([seed, EXPERT_STREAM]) for seed in seeds]
-        self.sample_rngs = [np.random.default_rng([seed, FRESH_STREAM]) for seed in seeds]
-        self.net = PopulationNet(self.spec, list(seeds), offset=1)
+        self.rngs = [seeding.rng(seed, Stream.EXPERT_PICKS) for seed in seeds]
+        self.sample_rngs = [seeding.rng(seed, Stream.FRESH_EPISODES) for seed in seeds]
+        self.net = PopulationNet(self.spec, list(seeds), net=1)
         self.weights, self.biases = self.net.weights, self.net.biases
         self.optimizer = torch.optim.Adam(
             self.net.parameters, lr=cfg.reward_lr, weight_decay=cfg.reward_weight_decay
         )
         unclamped = replace(self.spec, clamp=None, inputs="state")  # extra nets read states
         self.extra = {
-            name: PopulationNet(unclamped, list(seeds), offset=2 + k)
+            name: PopulationNet(unclamped, list(seeds), net=2 + k)
             for k, name in enumerate(self.extra_nets)
         }
         self.extra_optimizer = (
@@ -328,7 +328,7 @@ class RewardLearner:
         episodes = []
         for member, rng in enumerate(self.sample_rngs):
             seed, policy = int(rng.integers(2**31)), self.agent.policy(member)
-            noise = np.random.default_rng(seed)
+            noise = seeding.rng(seed, Stream.FRESH_NOISE)
             episodes.append(
                 collect(
                     lambda o, p=policy, r=noise: p(o, deterministic=False, rng=r),

@@ -20,8 +20,10 @@ import numpy as np
 import torch
 
 from rewards.nets import mlp
+from transfer.common import seeding
 from transfer.common.rollouts import Demonstrations
-from transfer.learners.base import EXPERT_STREAM, run_iterations
+from transfer.common.seeding import Stream
+from transfer.learners.base import run_iterations
 from transfer.learners.checkpoints import (
     load_optimizer,
     open_learner,
@@ -61,7 +63,7 @@ class BC:
         ).float()
         actions = self.agent.unit_actions(demos.actions)  # SAC's [-1, 1]
         self.actions = torch.from_numpy(actions.reshape(-1, actions.shape[-1])).float()
-        self.rngs = [np.random.default_rng([seed, EXPERT_STREAM]) for seed in seeds]
+        self.rngs = [seeding.rng(seed, Stream.EXPERT_PICKS) for seed in seeds]
         self.theta = self.agent.actor.flat.detach().clone().requires_grad_(True)  # (N, numel)
         self.optimizer = torch.optim.Adam([self.theta], lr=cfg.sac.actor_lr)
         self.iteration = 0

@@ -14,18 +14,18 @@ import torch
 
 from rewards import nets
 from rewards.nets import RewardSpec
-
-#: Reward and extra networks are initialized from ``seed * NET_SEED_STRIDE + k``, k = 1, 2, ...
-NET_SEED_STRIDE = 7919
+from transfer.common import seeding
+from transfer.common.seeding import Stream
 
 
 class PopulationNet:
     """N independent MLPs of one ``RewardSpec`` (one per member), parameters stacked on dim 0."""
 
-    def __init__(self, spec: RewardSpec, seeds: list[int], offset: int) -> None:
+    def __init__(self, spec: RewardSpec, seeds: list[int], net: int) -> None:
+        """Member i starts from seeds[i]'s ``Stream.NET_INIT`` stream for network ``net``."""
         self.spec = spec
         per_member = [
-            nets.init_parameters(spec, torch.Generator().manual_seed(s * NET_SEED_STRIDE + offset))
+            nets.init_parameters(spec, seeding.torch_generator(s, Stream.NET_INIT, net))
             for s in seeds
         ]
         self.weights = [
