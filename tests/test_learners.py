@@ -169,6 +169,14 @@ def test_an_iteration_logs_the_inner_sacs_temperature_learned_or_fixed(learn_alp
     assert moved == [learn_alpha] * 2, metrics["sac_alpha"]
 
 
+def test_every_learning_curve_panel_reads_what_ml_irl_logs(demos) -> None:
+    from transfer.analysis.learning import PANELS, curves
+
+    learner = MLIRL(ENV, demos, [0, 1], cheap("ml_irl"))
+    records = [learner.step() for _ in range(2)]
+    assert list(curves(records)) == [title for title, _, _ in PANELS]
+
+
 def test_ml_irl_loss_is_mean_agent_return_minus_mean_expert_return(demos) -> None:
     learner = MLIRL(ENV, demos, [0], config())
     samples = hand_made_samples(learner, states(0.0), states(2.5))

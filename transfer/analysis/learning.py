@@ -9,7 +9,7 @@ sharpened, and whether it is the reward or the agent that lags:
     reward gap                mean r(s) on expert states - mean r(s) on agent states (the loss's
                               two terms): for ML-IRL's linear loss it grows without bound unless
                               the agent catches up or the reward is regularized;
-    exported_reward_std       the spread of the exported reward over the gradient's states;
+    reward_std                the spread of the exported reward over the gradient's states;
     reward_pull               how hard the penalties and the weight decay pull the reward's
                               weights, relative to the loss (norms of their grad_theta): a
                               regularizer far below 1 there does not act, whatever its setting;
@@ -22,8 +22,8 @@ sharpened, and whether it is the reward or the agent that lags:
                               output clamp, where its gradient is zero: the loss then can only
                               push the agent's states down.
 
-A run resumed from a checkpoint logs the iterations after that checkpoint again; the last
-record of an iteration is the one the finished run went through.
+A pipeline resumed from a checkpoint cuts its log back to that checkpoint; should a log still
+hold an iteration twice, the last record of it is the one the finished run went through.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ PANELS = (
         lambda r: np.subtract(r["reward_expert"], r["reward_agent"]),
         "linear",
     ),
-    ("exported reward's spread", lambda r: r["exported_reward_std"], "linear"),
+    ("exported reward's spread", lambda r: r["reward_std"], "linear"),
     ("regularizers' pull / loss's", _regularizers_pull, "log"),
     (
         "expert's log-likelihood, median step",
