@@ -596,6 +596,32 @@ def test_a_resumed_run_keeps_every_commit_that_wrote_its_results(
     assert again["results"] == first["results"]
 
 
+def test_a_run_killed_while_writing_its_report_is_not_finished_until_resumed(
+    tmp_path, registry_env, monkeypatch
+) -> None:
+    from transfer import data
+    from transfer.cli import run
+    from transfer.experiments import report
+
+    class Killed(Exception):
+        pass
+
+    def killed(*args, **kwargs):
+        raise Killed
+
+    out = tmp_path / "bc"
+    argv = ["--budget", "smoke", "--seeds", "0", "--no-progress", "--method", "bc"]
+    small = ["--set", "schedule.transfer_steps=600", "--set", "schedule.eval_episodes=1"]
+    with monkeypatch.context() as patch:
+        patch.setattr(report, "plot_curves", killed)
+        with pytest.raises(Killed):
+            run(data.main, data.build_parser(), [*argv, *small, "--out", str(out)])
+    # the marker a sweep and its status read as finished is written last
+    assert (out / "report.md").exists() and not (out / "results.json").exists()
+    assert run(data.main, data.build_parser(), ["--resume", str(out), "--no-progress"]) == 0
+    assert (out / "results.json").exists() and (out / "curves.png").exists()
+
+
 def test_kill_9_then_resume_finishes_without_corruption_even_where_the_registry_is_empty(
     tmp_path, registry_env
 ) -> None:

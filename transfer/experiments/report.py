@@ -21,7 +21,7 @@ from transfer.analysis.agreement import run_agreement
 from transfer.analysis.learning import LearningError, learner_records, plot_learning
 from transfer.analysis.learning import markdown as learning_markdown
 from transfer.analysis.stats import ratio_summary
-from transfer.experiments.config import MODES, PAPER_GROUND_TRUTH, PAPER_TABLE_2
+from transfer.experiments.config import MODES, PAPER_GROUND_TRUTH, PAPER_TABLE_2, env_shape
 from transfer.experiments.folders import Run
 from transfer.methods import METHOD_LABELS, POLICY_ONLY
 
@@ -60,6 +60,7 @@ def write_report(
         if cfg.method in POLICY_ONLY
         else f"The reward reads {features}"
     )
+    horizon = env_shape(cfg.dst)[1]
     # A resumed run may finish on newer code: keep every commit and date that wrote its results.
     path = run.dir / "results.json"
     before = storage.read_json(path) if path.exists() else {}
@@ -101,7 +102,6 @@ def write_report(
         "resumed_with": run.commands[1:],
         **extra,
     }
-    storage.atomic_write_json(path, results)
     title = {"reward_transfer": "Reward transfer", "data_transfer": "Data transfer"}[cfg.kind]
     best = summaries[headline]["deterministic"]
     lines = [
@@ -111,7 +111,7 @@ def write_report(
         f"{best.worst:.2f}; {len(cfg.seeds)} seeds, budget `{cfg.budget}`, deterministic policy); "
         f"{paper_text}. {reads}.",
         "",
-        f"True return over {cfg.schedule.eval_episodes} episodes of 500 steps per seed at the end of training; mean +- "
+        f"True return over {cfg.schedule.eval_episodes} episodes of {horizon} steps per seed at the end of training; mean +- "
         "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds); 95% interval: paired "
         "percentile bootstrap over seeds (scipy.stats.bootstrap).",
         "",
@@ -179,12 +179,13 @@ def write_report(
         stages = {}
     if stages and (learning := learning_markdown(stages, list(cfg.seeds))):
         lines += ["", learning]
-    (run.dir / "report.md").write_text("\n".join(lines) + "\n")
+    storage.atomic_write_bytes(run.dir / "report.md", ("\n".join(lines) + "\n").encode())
     plot_curves(
         run.dir / "curves.png",
         title,
         {label: r["curve"] for label, r in readouts.items()},
         baseline["curve"],
+        horizon,
     )
     if stages:
         plot_learning(
@@ -192,6 +193,8 @@ def write_report(
             {f"{cfg.method}, {stage}": records for stage, records in stages.items()},
             {f"{cfg.method}, {stage}": list(cfg.seeds) for stage in stages},
         )
+    # last: a run, and a sweep's cell, is finished once its results.json is there
+    storage.atomic_write_json(path, results)
     return results
 
 
@@ -292,7 +295,11 @@ def reward_features(indices: tuple[int, ...] | None) -> str:
 
 
 def plot_curves(
-    path: Path, title: str, method_curves: dict[str, list[dict]], baseline_curve: list[dict]
+    path: Path,
+    title: str,
+    method_curves: dict[str, list[dict]],
+    baseline_curve: list[dict],
+    horizon: int,
 ) -> None:
     import matplotlib
 
@@ -312,7 +319,7 @@ def plot_curves(
         ax.set_title(f"{title}: {mode} policy")
         ax.set_xlabel("env steps in the destination")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("true return (500 steps)")
+    axes[0].set_ylabel(f"true return ({horizon} steps)")
     axes[0].legend()
     figure.tight_layout()
     figure.savefig(path, dpi=110)
