@@ -109,3 +109,34 @@ def test_a_resumed_or_restarted_stage_logs_as_if_it_had_never_stopped(stage, tmp
     run_stage(tmp_path / "restarted", stage, crash_at_evaluation=2)
     shutil.rmtree(tmp_path / "restarted" / "stages" / stage / "checkpoints")
     assert run_stage(tmp_path / "restarted", stage) == whole
+
+
+def test_a_resumed_expert_logs_as_if_never_stopped_and_reads_its_curve_on_one_set_of_starts(
+    tmp_path, monkeypatch
+) -> None:
+    from commands import in_process
+
+    from transfer import expert
+    from transfer.common.rollouts import EXPERT_CURVE_SEED, EXPERT_FINAL_SEED
+
+    seeds, evaluate = [], expert.evaluate
+
+    def recording(policy, env, episodes, seed, **kwargs):
+        seeds.append(seed)
+        return evaluate(policy, env, episodes, seed=seed, **kwargs)
+
+    monkeypatch.setattr(expert, "evaluate", recording)
+    out = tmp_path / "expert"
+    args = ["--env", "Pendulum-v1", "--eval-every", "200", "--eval-episodes", "1", "--eager"]
+    args += ["--demo-episodes", "1", "--final-episodes", "1", "--out", str(out)]
+    assert in_process("transfer.expert", "--steps", "200", *args)[0] == 0
+    with (out / "train.jsonl").open("a") as log:  # what a process killed after it logged
+        log.write('{"logged": "after the last checkpoint"}\n')
+    code, stderr = in_process("transfer.expert", "--steps", "400", *args)
+    assert code == 0 and "resuming from step 200" in stderr, stderr
+    assert "after the last checkpoint" not in (out / "train.jsonl").read_text()
+    # the curve's points, at steps 200 and 400, on the same starts, apart from the final ones
+    assert seeds.count(EXPERT_CURVE_SEED) == 2 and set(seeds) == {
+        EXPERT_CURVE_SEED,
+        EXPERT_FINAL_SEED,
+    }

@@ -1156,6 +1156,26 @@ def test_irl_command_exports_a_reward_and_measures_it_on_held_out_states(
     assert again.returncode == 2 and "was started with --demo-episodes 1" in again.stderr, (
         again.stderr
     )
+    # the same command again: done, nothing exported twice
+    base = ["--set", "learner.sac_steps=500", "--held-out-episodes", "1", "--eager"]
+    base += ["--out", str(tmp_path / "irl")]
+    versions = {name: Registry().versions(name) for name in Registry().names()}
+    code, stderr = in_process("transfer.irl", "--iterations", "2", *base)
+    assert code == 0 and "already done at iteration 2" in stderr, stderr
+    assert {name: Registry().versions(name) for name in Registry().names()} == versions
+    # other settings, seeds or env than the checkpoint's are refused, not silently ignored
+    for args, message in (
+        (("--set", "learner.reward_lr=0.1"), "other settings of learner.reward_lr"),
+        (("--seeds", "1"), "holds a run of transfer/CustomAnt-v0 seeds 0"),
+        (("--env", "disabled_ant"), "holds a run of transfer/CustomAnt-v0 seeds 0"),
+    ):
+        code, stderr = in_process("transfer.irl", "--iterations", "3", *base, *args)
+        assert code == 2 and message in stderr, stderr
+    # more iterations continue the run; its log holds each iteration once
+    code, stderr = in_process("transfer.irl", "--iterations", "3", *base)
+    assert code == 0 and "resuming at iteration 2" in stderr, stderr
+    log = [json.loads(line) for line in (tmp_path / "irl" / "metrics.jsonl").open()]
+    assert [r["iteration"] for r in log if r.get("event") == "learner"] == [1, 2, 3]
 
 
 def test_a_population_trains_each_member_on_its_own_standardized_reward() -> None:

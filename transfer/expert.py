@@ -35,7 +35,7 @@ from transfer.cli import (
     say,
 )
 from transfer.common import seeding
-from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, mark_log, rewind_log, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import (
     EXPERT_CURVE_SEED,
@@ -118,6 +118,7 @@ def main(args) -> int:
             raise UsageError(
                 f"{out} holds a run of {agent.env_id} seed {agent.seeds}; use another --out"
             )
+        rewind_log(latest, out / "train.jsonl")
         print(f"resuming from step {agent.steps}", file=sys.stderr)
     else:
         agent, progress = SAC(args.env, [args.seed], config), {"curve": [], "wall_time_s": 0.0}
@@ -140,6 +141,7 @@ def main(args) -> int:
         def write(folder: Path, progress=progress) -> None:
             agent.save(folder / "sac")
             storage.atomic_write_json(folder / "progress.json", progress)
+            mark_log(folder, out / "train.jsonl")
 
         write_checkpoint(out / "checkpoints", f"step-{agent.steps}", write, say)
         storage.atomic_write_bytes(

@@ -6,23 +6,26 @@ registry, and measures it on held-out episodes of the final agent policy (determ
 used for training): the Pearson correlation of learned and true per-step reward, and the
 policy's true return as a fraction of the expert's (the demonstrations' mean return; Table 1's
 measure). Writes ``DIR/result.json`` and ``DIR/metrics.jsonl``; resumes from
-``DIR`` when it holds a checkpoint.
+``DIR`` when it holds a checkpoint (the same command again, or with more ``--iterations``; other
+settings are refused), and exports nothing again once ``DIR/result.json`` is there.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import shlex
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+import envs
 from rewards import storage
 from rewards.registry import Registry, check_name
 from transfer.analysis.agreement import score, step_correlation
@@ -37,13 +40,16 @@ from transfer.cli import (
     run,
     say,
 )
-from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, mark_log, rewind_log, write_checkpoint
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import HELD_OUT_SEED, Demonstrations
 from transfer.experiments.config import DEFAULT_DEMOS, env_shape
 from transfer.experiments.folders import load_demos
 from transfer.learners import METHODS, RewardLearner
 from transfer.learners.config import LearnerConfig
+
+#: Iterations between checkpoints (and the last iteration).
+CHECKPOINT_EVERY = 10
 
 
 @dataclass
@@ -139,10 +145,35 @@ def learner_config(args) -> LearnerConfig:
     config = settings.learner
     config.iterations = args.iterations
     if "learner.agent_episodes" not in chosen:  # at most the episodes one SAC phase holds
-        config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // 500))
+        horizon = env_shape(args.env)[1]
+        config.agent_episodes = max(1, min(config.agent_episodes, config.sac_steps // horizon))
     config.sac.compile = not args.eager
     METHODS[args.method].check_config(config, *env_shape(args.env))
     return config
+
+
+def check_resume(args, learner: RewardLearner, config: LearnerConfig) -> None:
+    """A checkpoint resumes only with the options it was started with (more ``--iterations``
+    and ``--eager`` aside): anything else would silently run the old settings."""
+    out, agent = args.out, learner.agent
+    if agent.env_id != envs.resolve_env_id(args.env) or agent.seeds != list(args.seeds):
+        raise UsageError(
+            f"{out} holds a run of {agent.env_id} seeds {' '.join(map(str, agent.seeds))}; "
+            "resume it with those, or use another --out"
+        )
+
+    def comparable(settings: LearnerConfig) -> dict[str, Any]:
+        document = json.loads(json.dumps(asdict(settings)))
+        document.pop("iterations")
+        document["sac"].pop("compile")
+        return document
+
+    started, now = comparable(learner.config), comparable(config)
+    if changed := sorted(k for k in started if started[k] != now.get(k)):
+        raise UsageError(
+            f"{out} was started with other settings of learner.{', learner.'.join(changed)}; "
+            "resume it with the same --set, or use another --out"
+        )
 
 
 def main(args) -> int:
@@ -155,13 +186,19 @@ def main(args) -> int:
         check_name(args.name)
     torch.set_num_threads(args.threads)
     latest = latest_checkpoint(out / "checkpoints")
-    config = None if latest is not None else learner_config(args)
+    config = learner_config(args)
     demos, record = expert_dataset(args, resuming=latest is not None)
+    log_path = out / "metrics.jsonl"
     if latest is not None:
         try:
             learner = METHODS[args.method].load(latest, demos)
         except ValueError as error:  # a checkpoint of another method
             raise UsageError(str(error)) from None
+        check_resume(args, learner, config)
+        if (out / "result.json").exists() and learner.iteration >= args.iterations:
+            print(f"{out}: already done at iteration {learner.iteration}", file=sys.stderr)
+            return 0
+        rewind_log(latest, log_path)
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
         try:  # checks the demonstrations against the env before anything is written
@@ -170,15 +207,17 @@ def main(args) -> int:
             raise UsageError(str(error)) from None
         out.mkdir(parents=True, exist_ok=True)
         storage.atomic_write_json(out / "demos.json", record)
-    log = write_jsonl(out / "metrics.jsonl")
+    log = write_jsonl(log_path)
     started = time.time()
+
+    def checkpoint(folder: Path) -> None:
+        learner.save(folder)  # with its buffer: more --iterations continue it exactly
+        mark_log(folder, log_path)
 
     def after(learner: RewardLearner, metrics) -> None:
         log({"event": "learner", "method": args.method, **metrics})
-        if learner.iteration % 10 == 0 or learner.iteration == args.iterations:
-            write_checkpoint(
-                out / "checkpoints", f"iteration-{learner.iteration}", learner.save, say
-            )
+        if learner.iteration % CHECKPOINT_EVERY == 0 or learner.iteration == args.iterations:
+            write_checkpoint(out / "checkpoints", f"iteration-{learner.iteration}", checkpoint, say)
 
     learner.learn(
         max(0, args.iterations - learner.iteration),
@@ -191,7 +230,7 @@ def main(args) -> int:
         scores = score(
             learner.agent.policy(member),
             [learner.reward_net(member)],
-            args.env,
+            learner.agent.env_id,
             episodes=args.held_out_episodes,
             seed=HELD_OUT_SEED,
         )

@@ -5,6 +5,10 @@ in any order), then atomically points ``root/latest.json`` at it and deletes old
 A kill at any moment leaves ``latest.json`` naming a complete checkpoint (or none yet). A full
 disk is not fatal: the partial checkpoint is removed and the previous one stays current, so that
 a run of hours goes on (its caller says so) and tries again at its next checkpoint.
+
+A checkpoint also notes how long the run's metrics log was (``mark_log``), so that a resume
+cuts off what the killed process logged after it (``rewind_log``) and the log reads as if the
+run had never stopped.
 """
 
 from __future__ import annotations
@@ -15,8 +19,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rewards import storage
+from transfer.common import metrics
 
 POINTER = "latest.json"
+#: A checkpoint's note of how far the metrics log had got when it was taken.
+LOG_MARK = "log.json"
 #: OSError numbers of a full disk or quota.
 NO_SPACE = {errno.ENOSPC, errno.EDQUOT}
 
@@ -57,3 +64,18 @@ def latest_checkpoint(root: Path) -> Path | None:
     if not pointer.exists():
         return None
     return Path(root) / storage.read_json(pointer)["checkpoint"]
+
+
+def mark_log(checkpoint: Path, log: Path) -> None:
+    """Note in ``checkpoint`` the length in bytes of the metrics log ``log``."""
+    size = log.stat().st_size if log.exists() else 0
+    storage.atomic_write_json(checkpoint / LOG_MARK, {"offset": size})
+
+
+def rewind_log(checkpoint: Path, log: Path) -> None:
+    """Cut ``log`` back to where it was when ``checkpoint`` was taken: what follows was logged
+    after it by a process that was killed, and the resumed run logs it again. A checkpoint
+    without a mark leaves the log as it is."""
+    mark = checkpoint / LOG_MARK
+    if mark.exists():
+        metrics.truncate(log, storage.read_json(mark, {"offset": int})["offset"])

@@ -20,6 +20,14 @@ def write_jsonl(path: Path) -> Callable[[dict[str, Any]], None]:
     return log
 
 
+def truncate(path: Path, offset: int) -> None:
+    """Cut the log at ``path`` back to its first ``offset`` bytes (a no-op when it is shorter)."""
+    path = Path(path)
+    if path.exists() and offset < path.stat().st_size:
+        with path.open("r+b") as file:
+            file.truncate(offset)
+
+
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
     """The records of a metrics log, plain or gzip-compressed (``.gz``, as finished runs keep
     them); a line cut short by a kill is skipped."""

@@ -21,6 +21,7 @@ from typing import Any
 
 import assets
 from rewards import storage
+from transfer.common import metrics
 from transfer.common.metrics import write_jsonl
 from transfer.common.rollouts import Demonstrations
 from transfer.experiments.config import ExperimentError, PipelineConfig
@@ -57,7 +58,8 @@ class Run:
         self.previous_wall_time = float(seconds["seconds"])
         self.commands = [*earlier, shlex.join([*prog.split(), *sys.argv[1:]])]
         storage.atomic_write_json(commands, self.commands)
-        self.log = write_jsonl(run_dir / "metrics.jsonl")
+        self.log_path = run_dir / "metrics.jsonl"
+        self.log = write_jsonl(self.log_path)
         self.started = time.time()
 
     def wall_time(self) -> float:
@@ -80,26 +82,11 @@ class Run:
         self.wall_time()
         return result
 
-    def log_offset(self) -> int:
-        """The metrics log's length in bytes. A checkpoint keeps it, so that a resume cuts off
-        what the killed process logged after that checkpoint (``rewind_log``)."""
-        path = self.dir / "metrics.jsonl"
-        return path.stat().st_size if path.exists() else 0
-
-    def rewind_log(self, offset: int) -> None:
-        """Cut the metrics log back to ``offset`` bytes (a stage resuming from a checkpoint that
-        kept it): what follows was logged by a killed process after that checkpoint, and the
-        resumed stage logs it again."""
-        path = self.dir / "metrics.jsonl"
-        if path.exists() and offset < path.stat().st_size:
-            with path.open("r+b") as file:
-                file.truncate(offset)
-
     def restart_log(self, stage: str) -> None:
         """Cut the metrics log back to before ``stage``'s first record, for a stage starting
         over (its checkpoints lost, e.g. with a machine): otherwise the log would hold two
         attempts at it, which differ wherever the machine did."""
-        path = self.dir / "metrics.jsonl"
+        path = self.log_path
         if not path.exists():
             return
         position = 0
@@ -110,7 +97,7 @@ class Run:
                 except json.JSONDecodeError:
                     record = None
                 if isinstance(record, dict) and record.get("stage") == stage:
-                    self.rewind_log(position)
+                    metrics.truncate(path, position)
                     return
                 position += len(line)
 

@@ -33,7 +33,7 @@ from transfer.analysis.agreement import (
     score,
 )
 from transfer.common import seeding
-from transfer.common.checkpoint import latest_checkpoint, write_checkpoint
+from transfer.common.checkpoint import latest_checkpoint, mark_log, rewind_log, write_checkpoint
 from transfer.common.rollouts import EVAL_SEED, PICK_SEED, RECORD_SEED, Demonstrations, evaluate
 from transfer.common.seeding import Stream
 from transfer.experiments.config import MODES, ExperimentError
@@ -154,18 +154,6 @@ def pick_restarts(
     return picked, learned
 
 
-#: A checkpoint's note of how far the metrics log had got when it was taken.
-LOG_MARK = "log.json"
-
-
-def rewind_to_checkpoint(run: Run, checkpoint: Path) -> None:
-    """The metrics log cut back to where it was when ``checkpoint`` was taken (a checkpoint
-    from before checkpoints kept that leaves the log as it is)."""
-    mark = checkpoint / LOG_MARK
-    if mark.exists():
-        run.rewind_log(storage.read_json(mark)["offset"])
-
-
 def train_and_evaluate(
     run: Run, stage: str, env: str, rewards: list[nets.RewardNet] | None
 ) -> dict[str, Any]:
@@ -183,7 +171,7 @@ def train_and_evaluate(
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         agent, curve = SAC.load(latest / "sac"), storage.read_json(latest / "curve.json")
-        rewind_to_checkpoint(run, latest)
+        rewind_log(latest, run.log_path)
         run.say(f"{stage}: resuming at step {agent.steps}")
     else:
         agent, curve = SAC(env, restart_seeds(cfg.seeds, restarts), cfg.sac), []
@@ -204,7 +192,7 @@ def train_and_evaluate(
         def write(checkpoint: Path, curve=curve) -> None:
             agent.save(checkpoint / "sac")  # buffer included: an exact resume
             storage.atomic_write_json(checkpoint / "curve.json", curve)
-            storage.atomic_write_json(checkpoint / LOG_MARK, {"offset": run.log_offset()})
+            mark_log(checkpoint, run.log_path)
 
         write_checkpoint(folder / "checkpoints", f"step-{agent.steps}", write, run.say)
         run.wall_time()
@@ -276,7 +264,7 @@ def learner_stage(
     folder = run.stage_dir(stage)
     if (latest := latest_checkpoint(folder / "checkpoints")) is not None:
         learner, curve = method.load(latest, demos), storage.read_json(latest / "curve.json")
-        rewind_to_checkpoint(run, latest)
+        rewind_log(latest, run.log_path)
         run.say(f"{stage}: resuming at iteration {learner.iteration}")
     else:
         run.restart_log(stage)
@@ -336,7 +324,7 @@ def learner_stage(
             def write(checkpoint: Path) -> None:
                 learner.save(checkpoint, with_buffer=not last)
                 storage.atomic_write_json(checkpoint / "curve.json", curve)
-                storage.atomic_write_json(checkpoint / LOG_MARK, {"offset": run.log_offset()})
+                mark_log(checkpoint, run.log_path)
 
             write_checkpoint(
                 folder / "checkpoints", f"iteration-{learner.iteration}", write, run.say
