@@ -141,6 +141,18 @@ def test_save_load_continue_equals_never_stopping(tmp_path, compile: bool) -> No
     np.testing.assert_array_equal(resumed.buffer.rewards[:, :700], agent.buffer.rewards[:, :700])
 
 
+def test_a_checkpoint_whose_replay_buffer_is_gone_is_refused_unless_only_policies_are_wanted(
+    tmp_path,
+) -> None:
+    agent = SAC("Pendulum-v1", [0], small_config()).learn(250)
+    agent.save(tmp_path / "ckpt")
+    (tmp_path / "ckpt" / "replay_buffer.safetensors").unlink()
+    with pytest.raises(storage.CorruptFileError, match=r"replay_buffer\.safetensors: missing"):
+        SAC.load(tmp_path / "ckpt")
+    policy = SAC.load(tmp_path / "ckpt", buffer=False).policy(0)
+    assert torch.equal(policy.weights[0], agent.policy(0).weights[0])
+
+
 def test_tampered_checkpoint_is_refused(tmp_path) -> None:
     agent = SAC("Pendulum-v1", [0], small_config()).learn(250)
     agent.save(tmp_path / "ckpt", with_buffer=False)

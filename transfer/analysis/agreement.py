@@ -162,7 +162,7 @@ def stage_policies(stage: Path, seeds: Sequence[int], baselines: Path) -> list[P
         return None
     from transfer.rl.sac import SAC  # only for runs without policy files
 
-    agent = SAC.load(checkpoint / "sac")
+    agent = SAC.load(checkpoint / "sac", buffer=False)
     policies = [agent.policy(member) for member in range(agent.n)]
     save_policies(
         stage / "policies",

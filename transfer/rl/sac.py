@@ -499,7 +499,10 @@ class SAC:
         storage.atomic_write_json(directory / "sac.json", meta)
 
     @classmethod
-    def load(cls, directory: Path) -> SAC:
+    def load(cls, directory: Path, buffer: bool = True) -> SAC:
+        """The learner ``save`` wrote, with its replay buffer where it saved one. A buffer it
+        saved that is gone is a ``CorruptFileError``: training on would not be a resume. With
+        ``buffer=False`` (only the policies or critics are wanted) the buffer is not read."""
         directory = Path(directory)
         meta = storage.read_json(directory / "sac.json")
         tensors, _ = storage.load_tensors(directory / "sac.safetensors", meta["tensors_sha256"])
@@ -523,6 +526,11 @@ class SAC:
         agent._obs = np.stack(
             [env.reset(seed=s)[0] for env, s in zip(agent.envs, agent._episode_seeds, strict=True)]
         )
-        if meta["buffer_sha256"] and (directory / "replay_buffer.safetensors").exists():
-            agent.buffer.load(directory / "replay_buffer.safetensors", meta["buffer_sha256"])
+        if buffer and meta["buffer_sha256"]:
+            path = directory / "replay_buffer.safetensors"
+            if not path.exists():
+                raise storage.CorruptFileError(
+                    f"{path}: missing, though {directory / 'sac.json'} records it"
+                )
+            agent.buffer.load(path, meta["buffer_sha256"])
         return agent
