@@ -935,12 +935,22 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
     (unfinished / "stages" / "2_sac_true_reward").mkdir(parents=True)
     (unfinished / "config.json").write_text(
         json.dumps(
-            {"dst": "disabled_ant", "seeds": [0], "demos": "none", "reward": ["pendulum_reward"]}
+            {
+                "dst": "disabled_ant",
+                "seeds": [0],
+                "demos": "none",
+                "threads": 1,
+                "reward": ["pendulum_reward"],
+            }
         )
     )
     (tmp_path / "damaged").mkdir()
     (tmp_path / "damaged" / "config.json").write_text(
         json.dumps({"dst": "disabled_ant", "seeds": "ab", "demos": "none"})
+    )
+    (tmp_path / "threads").mkdir()
+    (tmp_path / "threads" / "config.json").write_text(
+        json.dumps({"dst": "disabled_ant", "seeds": [0], "demos": "none", "threads": "two"})
     )
     cases += [
         (("transfer.reward", "--seeds", "3", "3", "--out", str(tmp_path / "z")), "each seed once"),
@@ -949,6 +959,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, registry_env, monkeypatch) -> No
         (("transfer.agreement", str(unfinished)), "no policies to score"),
         (("transfer.agreement", str(tmp_path / "damaged")), "config.json: seeds is not a list"),
         (("transfer.inspect", str(tmp_path / "damaged")), "config.json: seeds is not a list"),
+        (("transfer.agreement", str(tmp_path / "threads")), "config.json: threads is not a number"),
         (
             ("transfer.reward", "--method", "nope", "--out", str(tmp_path / "m")),
             "invalid choice: 'nope'",

@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from rewards import storage
-from transfer.analysis.agreement import AgreementError, markdown, run_agreement
+from transfer.analysis.agreement import AgreementError, markdown, run_agreement, run_config
 from transfer.cli import ArgumentParser, UsageError, non_negative, positive, run
 from transfer.common.rollouts import AGREEMENT_SEED
 
@@ -43,8 +43,7 @@ def main(args) -> int:
     if args.episodes < 1:
         raise UsageError("--episodes must be at least 1")
     try:
-        threads = args.threads or storage.read_json(args.run_dir / "config.json").get("threads", 1)
-        torch.set_num_threads(threads)
+        torch.set_num_threads(args.threads or run_config(args.run_dir)["threads"])
         result = run_agreement(
             args.run_dir, args.episodes, args.seed, progress=not args.no_progress
         )

@@ -195,6 +195,7 @@ def main(args) -> int:
     if envs.make(config["dst"]).observation_space.shape != (len(OBSERVATION_NAMES),):
         raise UsageError(f"{args.run_dir}: inspect reads the ants' 111 observation entries")
     refs, nets = run_rewards(run_dir)
+    reward = args.member if len(nets) > 1 else 0  # one registry reward may train every seed
     states = run_states(run_dir, args.episodes, args.seed, progress=not args.no_progress)
     if not states:
         raise UsageError(f"{args.run_dir}: no finished destination stage with policies")
@@ -245,8 +246,8 @@ def main(args) -> int:
             args.rrd,
             run_dir,
             config,
-            nets[args.member],
-            attributions[args.member],
+            nets[reward],
+            attributions[reward],
             args.member,
             args.episodes,
             args.seed,

@@ -33,7 +33,7 @@ from rewards import storage
 from rewards.nets import RewardNet
 from rewards.registry import Artifact, Registry, RegistryError, load_folder
 from transfer.common.checkpoint import latest_checkpoint
-from transfer.common.rollouts import PolicyFn, rollout
+from transfer.common.rollouts import AGREEMENT_SEED, PolicyFn, rollout
 from transfer.errors import TransferError
 from transfer.methods import stage_label
 from transfer.rl.policy import Policy
@@ -184,12 +184,12 @@ def run_config(run_dir: Path) -> dict[str, Any]:
         raise AgreementError(
             f"{run_dir}: not a transfer run folder (config.json lacks dst, seeds or demos)"
         )
-    expect = {"dst": str, "seeds": list, "demos": str}
+    expect = {"dst": str, "seeds": list, "demos": str, "threads": int}
     return storage.check_fields(config, expect, str(Path(run_dir) / "config.json"))
 
 
 def run_agreement(
-    run_dir: Path, episodes: int = 5, seed: int = 3_000_000, progress: bool = False
+    run_dir: Path, episodes: int = 5, seed: int = AGREEMENT_SEED, progress: bool = False
 ) -> dict[str, Any]:
     """Score a finished run's final destination policies and the expert; see the module doc.
     Raises ``AgreementError`` for a folder that is not a transfer run or has nothing to score, and
