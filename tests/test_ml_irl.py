@@ -397,6 +397,15 @@ def test_state_distance_is_zero_for_the_expert_grows_with_drift_and_ignores_unit
     torch.testing.assert_close(pair, torch.tensor([drifts[0], drifts[2]]), rtol=1e-4, atol=1e-5)
 
 
+def test_state_distance_reads_at_most_the_states_it_is_allowed(monkeypatch) -> None:
+    from transfer.learners.base import state_distance
+
+    read, cdist = [], torch.cdist
+    monkeypatch.setattr(torch, "cdist", lambda a, b: read.append(a.shape[1]) or cdist(a, b))
+    state_distance(torch.randn(1, 1999, 3), torch.randn(1, 1500, 3), most=1000)
+    assert read and max(read) <= 1000
+
+
 def test_closest_pick_keeps_the_reward_and_agent_of_the_iteration_nearest_the_expert_states(
     demos, tmp_path
 ) -> None:

@@ -100,10 +100,10 @@ def main(args) -> int:
             pipeline, f"{number}_{stage}", config.dst, rewards
         )
     extra = {"rewards": refs} | ({"source_agent": source} if source else {})
-    results = write_report(pipeline, method, outcomes, baseline, extra)
+    write_report(pipeline, method, outcomes, baseline, extra)
     pipeline.say(f"done: {run_dir / 'report.md'}")
     print((run_dir / "report.md").read_text())
-    return 0 if results else 1
+    return 0
 
 
 if __name__ == "__main__":

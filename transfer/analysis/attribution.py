@@ -25,24 +25,6 @@ import torch
 from envs.ant import OBSERVATION_NAMES, state_reward
 from rewards.nets import RewardNet
 
-#: The bodies whose contact forces the observation holds, in its order (world first).
-BODIES = (
-    "world",
-    "torso",
-    "front_left_leg",
-    "aux_1",
-    "shin_1",
-    "front_right_leg",
-    "aux_2",
-    "shin_2",
-    "back_left_leg",
-    "aux_3",
-    "shin_3",
-    "back_right_leg",
-    "aux_4",
-    "shin_4",
-)
-
 
 def _groups() -> dict[str, list[int]]:
     names = list(OBSERVATION_NAMES)

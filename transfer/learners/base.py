@@ -45,6 +45,7 @@ that they are compared on the very same run (a paired comparison, at the cost of
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -123,7 +124,7 @@ def state_distance(agent: torch.Tensor, expert: torch.Tensor, most: int = 1000) 
     at least 1e-3), on at most ``most`` evenly strided states of each: (N,). Zero when the
     two samples are the same; it grows as the agent's states drift from the expert's."""
     scale = expert.std(1, keepdim=True).clamp_min(1e-3)
-    x, y = (t[:, :: max(1, t.shape[1] // most)] / scale for t in (agent, expert))
+    x, y = (t[:, :: math.ceil(t.shape[1] / most)] / scale for t in (agent, expert))
     return (
         2 * torch.cdist(x, y).mean((1, 2))
         - torch.cdist(x, x).mean((1, 2))
@@ -631,7 +632,8 @@ def run_iterations(
         if on_iteration:
             on_iteration(learner, metrics)
         bar.update(1)
-        postfix = {"loss": f"{np.mean(metrics['loss']):.3g}"} if "loss" in metrics else {}
+        loss = metrics.get("reward_loss", metrics.get("loss"))  # a reward's, or BC's policy's
+        postfix = {} if loss is None else {"loss": f"{np.mean(loss):.3g}"}
         if "agent_true_return" in metrics:
             postfix["ret"] = f"{np.mean(metrics['agent_true_return']):.0f}"
         bar.set_postfix(postfix)
