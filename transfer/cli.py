@@ -9,9 +9,9 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import NoReturn
 
 import envs
+import envs.cli
 from rewards.registry import RegistryError
 from rewards.storage import CorruptFileError
 from rewards.wrappers import IncompatibleRewardError
@@ -36,13 +36,12 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-class ArgumentParser(argparse.ArgumentParser):
+class ArgumentParser(envs.cli.ArgumentParser):
+    """The envs commands' one-line errors, with defaults shown in ``--help``."""
+
     def __init__(self, *args, **kwargs) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def count(minimum: int):
