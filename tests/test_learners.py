@@ -12,6 +12,7 @@ import torch
 from rewards.nets import mlp
 from rewards.registry import Registry
 from transfer.common.rollouts import Demonstrations, collect
+from transfer.errors import TransferError
 from transfer.learners import AIRL, BC, FIRL, GAIL, METHODS, MLIRL, IQLearn
 from transfer.learners.base import Samples
 from transfer.learners.config import LearnerConfig
@@ -328,7 +329,7 @@ def test_every_method_resumes_bit_for_bit(name, demos, tmp_path) -> None:
             ):
                 assert torch.equal(a, b)
     other = next(m for m in METHODS.values() if m is not method)
-    with pytest.raises(ValueError, match=f"a checkpoint of {name}"):
+    with pytest.raises(TransferError, match=f"a checkpoint of {name}"):
         other.load(tmp_path / "ckpt", demos)
 
 

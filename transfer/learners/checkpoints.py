@@ -10,6 +10,7 @@ import torch
 from rewards import storage
 from transfer.common.rollouts import Demonstrations
 from transfer.common.structs import from_dict
+from transfer.errors import TransferError
 from transfer.learners.config import LearnerConfig
 from transfer.rl.sac import SAC
 
@@ -62,11 +63,11 @@ def open_learner(
     cls: type, directory: Path, demos: Demonstrations
 ) -> tuple[Any, dict[str, Any], dict[str, torch.Tensor]]:
     """A fresh ``cls`` learner around the checkpoint's SAC, with the checkpoint's meta and tensors
-    for the caller to restore the rest from; ``ValueError`` for another method's checkpoint."""
+    for the caller to restore the rest from; ``TransferError`` for another method's checkpoint."""
     directory = Path(directory)
     meta = storage.read_json(directory / "learner.json")
     if meta["method"] != cls.method:
-        raise ValueError(f"{directory}: a checkpoint of {meta['method']}, not of {cls.method}")
+        raise TransferError(f"{directory}: a checkpoint of {meta['method']}, not of {cls.method}")
     tensors, _ = storage.load_tensors(directory / "learner.safetensors", meta["tensors_sha256"])
     agent = SAC.load(directory / "sac")
     learner = cls(agent.env_id, demos, agent.seeds, from_dict(LearnerConfig, meta["config"]))
