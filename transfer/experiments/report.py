@@ -301,6 +301,9 @@ def plot_curves(
     baseline_curve: list[dict],
     horizon: int,
 ) -> None:
+    """Each curve's mean over seeds with its min-max band, per evaluation mode. The ground
+    truth is drawn wider, beneath the read-outs, so that one which matches it (before any
+    learning, both are the same seed's initial policy) still shows it at its edges."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -314,7 +317,7 @@ def plot_curves(
                 continue
             steps = np.array([p["step"] for p in curve])
             values = np.array([p[mode] for p in curve])
-            ax.plot(steps, values.mean(1), color=f"C{k}", label=label)
+            ax.plot(steps, values.mean(1), color=f"C{k}", label=label, lw=3.5 if k == 0 else 1.5)
             ax.fill_between(steps, values.min(1), values.max(1), color=f"C{k}", alpha=0.2)
         ax.set_title(f"{title}: {mode} policy")
         ax.set_xlabel("env steps in the destination")
