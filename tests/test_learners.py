@@ -374,8 +374,8 @@ def test_replacement_gradients_are_what_an_update_follows() -> None:
 
 
 def iq_learn_autograd_gradient(agent: SAC, batch, expert, noise, chi2_alpha) -> torch.Tensor:
-    """IQ-Learn's L_Q (the module docstring) plus SAC's L_pi and L_alpha on the agent's states,
-    written plainly with autograd, as a reference."""
+    """IQ-Learn's L_Q (the module docstring) plus SAC's L_pi and L_alpha on the expert's and
+    the agent's states, written plainly with autograd, as a reference."""
     n, b, gamma = agent.n, batch.observations.shape[1], agent.config.gamma
     params = agent.params.detach().clone().requires_grad_(True)
     actor_p, critic_p, log_alpha = params.split(
@@ -403,9 +403,9 @@ def iq_learn_autograd_gradient(agent: SAC, batch, expert, noise, chi2_alpha) -> 
                 q(agent.critic_target.views, obs, pi.action).amin(0) - alpha * pi.log_prob
             )
         next_e_value, next_a_value = targets[0], targets[1] * (1 - batch.terminated)
-        pi_e = sample(frozen_actor, obs_e, noise[1][:, :b])
+    pi_e = sample(actor, obs_e, noise[1][:, :b])
     pi_a = sample(actor, batch.observations, noise[1][:, b:])
-    value_e = q(critic, obs_e, pi_e.action).amin(0) - alpha * pi_e.log_prob
+    value_e = q(critic, obs_e, pi_e.action.detach()).amin(0) - alpha * pi_e.log_prob.detach()
     value_a = q(critic, batch.observations, pi_a.action.detach()).amin(0) - alpha * (
         pi_a.log_prob.detach()
     )
@@ -414,10 +414,11 @@ def iq_learn_autograd_gradient(agent: SAC, batch, expert, noise, chi2_alpha) -> 
     chi2 = torch.cat((y_e, y_a), -1).square().mean(-1) / (4 * chi2_alpha)
     gaps = torch.cat((value_e - gamma * next_e_value, value_a - gamma * next_a_value), -1)
     critic_loss = (-y_e.mean(-1) + chi2).sum(0) + gaps.mean(-1)
-    actor_loss = (
-        alpha * pi_a.log_prob - q(frozen_critic, batch.observations, pi_a.action).amin(0)
-    ).mean(-1)
-    alpha_loss = -log_alpha * (pi_a.log_prob.detach() + agent.target_entropy).mean(-1)
+    states = torch.cat((obs_e, batch.observations), 1)
+    action = torch.cat((pi_e.action, pi_a.action), 1)
+    log_prob = torch.cat((pi_e.log_prob, pi_a.log_prob), 1)
+    actor_loss = (alpha * log_prob - q(frozen_critic, states, action).amin(0)).mean(-1)
+    alpha_loss = -log_alpha * (log_prob.detach() + agent.target_entropy).mean(-1)
     (critic_loss + actor_loss + alpha_loss).sum().backward()
     return params.grad
 
@@ -434,6 +435,24 @@ def test_iq_learn_hand_written_gradients_match_autograd_of_its_losses(demos, mem
     assert expected.abs().max() > 0
     torch.testing.assert_close(agent.grad, expected, rtol=1e-4, atol=1e-5)
     assert metrics["critic_loss"].shape == (members,)
+
+
+def test_iq_learn_trains_its_actor_on_the_expert_states_too(demos) -> None:
+    # IQ-Learn's critics rank actions best at the expert's states, which the agent may never
+    # reach; an actor trained on its own states alone would never act on that ranking
+    learner = IQLearn(ENV, demos, [0], config(sac_steps=400))
+    learner.step()
+    agent = learner.agent
+    batch = agent.buffer.sample(64, agent.torch_gens)
+    expert, noise = learner._expert_minibatch(64), agent.noise(128)
+    actor = slice(0, agent.actor.flat.numel())
+
+    def actor_gradient(expert_obs: torch.Tensor) -> torch.Tensor:
+        iq_learn_gradients(agent, batch, (expert_obs, *expert[1:]), noise, 0.5)
+        return agent.grad[actor].clone()
+
+    moved = expert[0] + torch.tensor([0.0, 0.0, 1.0])  # the same expert, spinning faster
+    assert not torch.allclose(actor_gradient(expert[0]), actor_gradient(moved))
 
 
 def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(demos) -> None:

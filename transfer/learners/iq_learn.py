@@ -8,7 +8,10 @@ the "value" form, over expert transitions E and SAC's replay transitions A), for
 
 with V(s) = min_j Q_j(s, a~) - alpha log pi(a~|s), a~ ~ pi(.|s), differentiable in the critics,
 and an expert minibatch of SAC's batch size drawn per update. The actor and the temperature
-train as in SAC, against these critics. The reward that Q implies is r(s, a) = Q(s, a) -
+train as in SAC against these critics, on the states of both halves, E u A, as IQ-Learn's
+reference implementation trains them online: the critics rank actions best at the expert's
+states, which the agent has not reached, so an actor trained on its own states alone never
+learns to act there. The reward that Q implies is r(s, a) = Q(s, a) -
 gamma V'(s'); the registry holds MLPs of s (or (s, a)), so each iteration's reward step
 distils it: the reward network regresses on r(s_t, a_t) over the transitions of the iteration's
 expert and agent episodes,
@@ -122,7 +125,7 @@ def iq_learn_gradients(
     chi2_alpha: float,
 ) -> dict[str, torch.Tensor]:
     """Write d(L_Q + L_pi + L_alpha)/d params into ``agent.grad``, L_Q IQ-Learn's (the module
-    docstring) and L_pi, L_alpha SAC's on the agent's states; return the losses (N,).
+    docstring) and L_pi, L_alpha SAC's on the states [s_E; s_A]; return the losses (N,).
 
     ``expert`` = (s, a, s') of the expert minibatch, each (N, B, .) like the agent's ``batch``;
     ``noise`` (2, N, 2B, act) as ``SAC.noise(2B)``: [0] draws a' at [s'_E; s'_A] for the
@@ -130,8 +133,8 @@ def iq_learn_gradients(
     Written out as ``transfer.rl.sac_gradients`` is (and checked against autograd in the
     tests): one actor pass over [s'_E; s'_A; s_E; s_A], one target pass, one critic pass over
     [(s_E, a_E); (s_A, a_A); (s_E, a~_E); (s_A, a~_A)] that shares the states' first-layer
-    products. L_pi's gradient at Q(s_A, a~_A), -[k = argmin]/B, is -2 times L_Q's there
-    (the value term's [k = argmin]/2B), so that pass's backward serves both.
+    products. L_pi's gradient at Q(s, a~), -[k = argmin]/2B, is minus L_Q's there (the value
+    term's), so that pass's backward serves both.
     """
     n, b, od, h = agent.n, batch.observations.shape[1], agent.obs_dim, agent.config.hidden[0]
     gamma, alpha = agent.config.gamma, agent.log_alpha.exp()[:, None]
@@ -170,10 +173,7 @@ def iq_learn_gradients(
     critic_loss = (-y[..., :b].mean(-1) + y.square().mean(-1) / (4 * chi2_alpha)).sum(0) + (
         value - gamma * next_value
     ).mean(-1)
-    agent_pi = TanhGaussianSample(
-        *(t[:, b:] for t in (pi.action, pi.log_prob, pi.std, pi.tanh_raw))
-    )
-    actor_loss = (alpha * agent_pi.log_prob - q_pi[..., b:].amin(0)).mean(-1)
+    actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean(-1)
 
     grad_y = y / (4 * chi2_alpha * b)
     grad_y[..., :b] -= 1.0 / b
@@ -182,14 +182,9 @@ def iq_learn_gradients(
     grad_q = torch.cat((grad_y, grad_q_pi), dim=-1).view(2 * n, 4 * b, 1)
     critic_grads, grad_pre = agent.critic.hidden_backward(critic_inputs, grad_q)
     grad_pre = side_by_side(grad_pre)  # (N, 4B, 2H)
-    grad_action = -2.0 * matmul(grad_pre[:, 3 * b :], critic_w[:, od:].transpose(1, 2))
+    grad_action = -matmul(grad_pre[:, 2 * b :], critic_w[:, od:].transpose(1, 2))
     actor_grads, grad_actor_pre = actor_backward(
-        agent,
-        [x[:, 3 * b :] for x in actor_inputs],
-        agent_pi,
-        noise[1][:, b:],
-        grad_action,
-        alpha,
+        agent, [x[:, 2 * b :] for x in actor_inputs], pi, noise[1], grad_action, alpha
     )
 
     # The states' rows reach the first layers through both their data and their a~ rows.
@@ -203,9 +198,9 @@ def iq_learn_gradients(
     )
     return write_gradients(
         agent,
-        (matmul(batch.observations.transpose(1, 2), grad_actor_pre), grad_actor_pre, actor_grads),
+        (matmul(s.transpose(1, 2), grad_actor_pre), grad_actor_pre, actor_grads),
         (grad_critic_w, grad_pre, critic_grads),
-        agent_pi.log_prob,
+        pi.log_prob,
         critic_loss,
         actor_loss,
     )
