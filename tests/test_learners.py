@@ -481,7 +481,12 @@ def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(dem
     # the reward step distils Q - gamma V' into r(s): after fitting, it tracks its targets
     obs = torch.from_numpy(demos.observations[None])  # (1, 2, T, 3)
     act = torch.from_numpy(learner.agent.unit_actions(demos.actions[None]))
-    targets = learner._implied_rewards(obs, act).flatten()
+    targets, q = learner._implied_rewards(obs, act)
+    x = torch.cat((obs[:, :, :-1], act[:, :, :-1]), -1)
+    with torch.no_grad():  # the critics' level beside it: min_k Q_k(s_t, a_t)
+        twins = mlp(learner.agent.critic.views, torch.cat((x.flatten(1, 2),) * 2))
+    torch.testing.assert_close(q, twins.view(2, *q.shape).amin(0))
+    targets = targets.flatten()
     for _ in range(1000):
         loss, _ = learner.loss(
             Samples(

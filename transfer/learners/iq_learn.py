@@ -81,10 +81,12 @@ class IQLearn(RewardLearner):
         noise = self.agent.noise(2 * batch.observations.shape[1]).to(batch.observations.device)
         return iq_learn_gradients(self.agent, batch, tuple(expert), noise, self.config.chi2_alpha)
 
-    def _implied_rewards(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """min_k Q_k(s_t, a_t) - gamma V'(s_{t+1}) along episodes: obs (N, E, T, obs_dim),
-        actions (N, E, T, act_dim) -> (N, E, T - 1) on the CPU, without gradient; computed on
-        the agent's device."""
+    def _implied_rewards(
+        self, obs: torch.Tensor, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """min_k Q_k(s_t, a_t) - gamma V'(s_{t+1}) along episodes, and min_k Q_k(s_t, a_t)
+        itself: obs (N, E, T, obs_dim), actions (N, E, T, act_dim) -> two (N, E, T - 1) on the
+        CPU, without gradient; computed on the agent's device."""
         agent, (n, e, t) = self.agent, obs.shape[:3]
         obs, actions = obs.to(agent.device), actions.to(agent.device)
         with torch.no_grad():
@@ -98,11 +100,12 @@ class IQLearn(RewardLearner):
             q_next = mlp(agent.critic_target.views, torch.cat((x_next, x_next))).view(2, n, -1)
             alpha = agent.log_alpha.exp()[:, None]
             value = (q_next.amin(0) - alpha * pi.log_prob).view(n, VALUE_SAMPLES, -1).mean(1)
-            return (q - agent.config.gamma * value).view(n, e, t - 1).cpu()
+            implied = q - agent.config.gamma * value
+            return implied.view(n, e, t - 1).cpu(), q.view(n, e, t - 1).cpu()
 
     def loss(self, samples: Samples) -> tuple[torch.Tensor, dict[str, Any]]:
-        target_e = self._implied_rewards(samples.expert_obs, samples.expert_actions)
-        target_a = self._implied_rewards(samples.agent_obs, samples.agent_actions)
+        target_e, q_e = self._implied_rewards(samples.expert_obs, samples.expert_actions)
+        target_a, q_a = self._implied_rewards(samples.agent_obs, samples.agent_actions)
         error = torch.cat(
             (
                 (samples.r_expert[:, :, :-1] - target_e).flatten(1),
@@ -113,6 +116,10 @@ class IQLearn(RewardLearner):
         return error.square().mean(1), {
             "implied_reward_expert": target_e.mean((1, 2)).tolist(),
             "implied_reward_agent": target_a.mean((1, 2)).tolist(),
+            # the critic's level: raising Q by c over the expert's states moves Q - gamma V'
+            # there by only (1 - gamma) c, so the level can drift far while the reward holds
+            "critic_q_expert": q_e.mean((1, 2)).tolist(),
+            "critic_q_agent": q_a.mean((1, 2)).tolist(),
         }
 
 
