@@ -410,10 +410,10 @@ def iq_learn_autograd_gradient(agent: SAC, batch, expert, noise, chi2_alpha) -> 
         pi_a.log_prob.detach()
     )
     y_e = q(critic, obs_e, act_e) - gamma * next_e_value
-    y_a = q(critic, batch.observations, batch.actions) - gamma * next_a_value
+    y_a = q(critic, batch.observations, pi_a.action.detach()) - gamma * next_a_value  # a~, not a
     chi2 = torch.cat((y_e, y_a), -1).square().mean(-1) / (4 * chi2_alpha)
     gaps = torch.cat((value_e - gamma * next_e_value, value_a - gamma * next_a_value), -1)
-    critic_loss = (-y_e.mean(-1) + chi2).sum(0) + gaps.mean(-1)
+    critic_loss = 0.5 * (-y_e.mean(-1) + chi2).sum(0) + gaps.mean(-1)
     states = torch.cat((obs_e, batch.observations), 1)
     action = torch.cat((pi_e.action, pi_a.action), 1)
     log_prob = torch.cat((pi_e.log_prob, pi_a.log_prob), 1)
@@ -453,6 +453,24 @@ def test_iq_learn_trains_its_actor_on_the_expert_states_too(demos) -> None:
 
     moved = expert[0] + torch.tensor([0.0, 0.0, 1.0])  # the same expert, spinning faster
     assert not torch.allclose(actor_gradient(expert[0]), actor_gradient(moved))
+
+
+def test_iq_learn_regularizes_the_agent_states_at_the_policys_actions_not_the_replayed(
+    demos,
+) -> None:
+    # as IQ-Learn's reference writes it online: the chi^2 term holds the critics down where
+    # the actor looks for their maximum, so the replayed actions enter no loss
+    learner = IQLearn(ENV, demos, [0], config(sac_steps=400))
+    learner.step()
+    agent = learner.agent
+    batch = agent.buffer.sample(64, agent.torch_gens)
+    expert, noise = learner._expert_minibatch(64), agent.noise(128)
+
+    def gradient(actions: torch.Tensor) -> torch.Tensor:
+        iq_learn_gradients(agent, replace(batch, actions=actions), expert, noise, 0.5)
+        return agent.grad.clone()
+
+    assert torch.equal(gradient(batch.actions), gradient(-batch.actions))
 
 
 def test_iq_learn_critics_prefer_the_expert_actions_and_its_reward_fits_them(demos) -> None:

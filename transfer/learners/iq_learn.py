@@ -1,20 +1,23 @@
 """IQ-Learn (Garg et al. 2021), online, with SAC's actor: inverse soft-Q learning.
 
 The critic is the learner. SAC's soft Bellman loss is replaced by IQ-Learn's (chi^2 divergence,
-the "value" form, over expert transitions E and SAC's replay transitions A), for each twin Q_k:
+the "value" form, over expert transitions E and SAC's replay states A), as its reference
+implementation writes it online, the twins' losses averaged:
 
-    y(s, a, s') = Q_k(s, a) - gamma V'(s'),   V'(s) = min_j Qtarg_j(s, a~) - alpha log pi(a~|s)
-    L_Q = -mean_E y  +  mean_{E u A} (V(s) - gamma V'(s'))  +  1/(4 alpha_chi2) mean_{E u A} y^2
+    y_k(s, a, s') = Q_k(s, a) - gamma V'(s'),   V'(s) = min_j Qtarg_j(s, a~) - alpha log pi(a~|s)
+    L_Q = 1/2 sum_k [ -mean_E y_k(s, a_E, s')
+                      + 1/(4 alpha_chi2) mean_{E u A} y_k^2 ]  +  mean_{E u A} (V(s) - gamma V'(s'))
 
 with V(s) = min_j Q_j(s, a~) - alpha log pi(a~|s), a~ ~ pi(.|s), differentiable in the critics,
-and an expert minibatch of SAC's batch size drawn per update. The actor and the temperature
-train as in SAC against these critics, on the states of both halves, E u A, as IQ-Learn's
-reference implementation trains them online: the critics rank actions best at the expert's
-states, which the agent has not reached, so an actor trained on its own states alone never
-learns to act there. The reward that Q implies is r(s, a) = Q(s, a) -
-gamma V'(s'); the registry holds MLPs of s (or (s, a)), so each iteration's reward step
-distils it: the reward network regresses on r(s_t, a_t) over the transitions of the iteration's
-expert and agent episodes,
+and an expert minibatch of SAC's batch size drawn per update. The chi^2 term reads the expert's
+actions on E and the current policy's a~ on A (not the replayed actions): it holds down the
+critics where the actor looks for their maximum, where they would otherwise overestimate. The
+actor and the temperature train as in SAC against these critics, on the states of both halves,
+E u A, as the reference trains them: the critics rank actions best at the expert's states,
+which the agent has not reached, so an actor trained on its own states alone never learns to
+act there. The reward that Q implies is r(s, a) = Q(s, a) - gamma V'(s'); the registry holds
+MLPs of s (or (s, a)), so each iteration's reward step distils it: the reward network regresses
+on r(s_t, a_t) over the transitions of the iteration's expert and agent episodes,
 
     L_r = mean_{E u A} (r_theta(s_t) - (min_k Q_k(s_t, a_t) - gamma V'(s_{t+1})))^2,
 
@@ -134,21 +137,21 @@ def iq_learn_gradients(
     """Write d(L_Q + L_pi + L_alpha)/d params into ``agent.grad``, L_Q IQ-Learn's (the module
     docstring) and L_pi, L_alpha SAC's on the states [s_E; s_A]; return the losses (N,).
 
-    ``expert`` = (s, a, s') of the expert minibatch, each (N, B, .) like the agent's ``batch``;
-    ``noise`` (2, N, 2B, act) as ``SAC.noise(2B)``: [0] draws a' at [s'_E; s'_A] for the
-    targets' V', [1] draws a~ at [s_E; s_A] for V, whose agent half is also L_pi's sample.
-    Written out as ``transfer.rl.sac_gradients`` is (and checked against autograd in the
-    tests): one actor pass over [s'_E; s'_A; s_E; s_A], one target pass, one critic pass over
-    [(s_E, a_E); (s_A, a_A); (s_E, a~_E); (s_A, a~_A)] that shares the states' first-layer
-    products. L_pi's gradient at Q(s, a~), -[k = argmin]/2B, is minus L_Q's there (the value
-    term's), so that pass's backward serves both.
+    ``expert`` = (s, a, s') of the expert minibatch, each (N, B, .) like the agent's ``batch``
+    (whose actions L_Q does not read); ``noise`` (2, N, 2B, act) as ``SAC.noise(2B)``: [0] draws
+    a' at [s'_E; s'_A] for the targets' V', [1] draws a~ at [s_E; s_A] for V, the chi^2 term's
+    agent half and L_pi. Written out as ``transfer.rl.sac_gradients`` is (and checked against
+    autograd in the tests): one actor pass over [s'_E; s'_A; s_E; s_A], one target pass, one
+    critic pass over [(s_E, a_E); (s_E, a~_E); (s_A, a~_A); (s_A, a~_A)] that shares the
+    states' first-layer products. The last block repeats the third for L_pi: there L_Q's
+    gradient also carries the chi^2 term, while L_pi's, -[k = argmin]/2B, is minus the value
+    term's alone; the critics' parameters take their gradient from the first three blocks.
     """
     n, b, od, h = agent.n, batch.observations.shape[1], agent.obs_dim, agent.config.hidden[0]
     gamma, alpha = agent.config.gamma, agent.log_alpha.exp()[:, None]
     expert_obs, expert_actions, expert_next = expert
     s = torch.cat((expert_obs, batch.observations), 1)  # (N, 2B, obs): [E; A]
     s_next = torch.cat((expert_next, batch.next_observations), 1)
-    a = torch.cat((expert_actions, batch.actions), 1)
     actor_w, actor_b = agent.actor.views[0]
     critic_w, critic_b = (side_by_side(t) for t in agent.critic.views[0])  # (N, ., 2H)
     target_w, target_b = (side_by_side(t) for t in agent.critic_target.views[0])
@@ -170,36 +173,46 @@ def iq_learn_gradients(
     alive = torch.cat((torch.ones_like(batch.terminated), 1.0 - batch.terminated), 1)
     next_value = (q_next.view(2, n, 2 * b).amin(0) - alpha * log_prob_next) * alive  # (N, 2B)
 
-    action_product = matmul(torch.cat((a, pi.action), 1), critic_w[:, od:]).view(n, 2, 2 * b, -1)
-    pre = (action_product + s_product[:, None, :, h:] + critic_b[:, None]).view(n, 4 * b, -1)
+    # Rows [(s_E, a_E); (s_E, a~_E); (s_A, a~_A); (s_A, a~_A) again, for L_pi].
+    states = s_product[..., h:]
+    rows_s = torch.cat((states[:, :b], states, states[:, b:]), 1)  # (N, 4B, 2H)
+    rows_a = torch.cat((expert_actions, pi.action, pi.action[:, b:]), 1)
+    pre = rows_s + matmul(rows_a, critic_w[:, od:]) + critic_b
     q, critic_inputs = agent.critic.hidden_forward(one_per_row(pre))
     q = q.view(2, n, 4 * b)
-    y = q[..., : 2 * b] - gamma * next_value  # (2, N, 2B): Q_k - gamma V' on [E; A]
-    q_pi = q[..., 2 * b :]  # Q_k(s, a~) on [E; A]
+    q_pi = q[..., b : 3 * b]  # Q_k(s, a~) on [E; A]
+    y = torch.cat((q[..., :b], q_pi[..., b:]), -1) - gamma * next_value  # (2, N, 2B)
     value = q_pi.amin(0) - alpha * pi.log_prob  # V(s), (N, 2B)
-    critic_loss = (-y[..., :b].mean(-1) + y.square().mean(-1) / (4 * chi2_alpha)).sum(0) + (
-        value - gamma * next_value
-    ).mean(-1)
+    critic_loss = 0.5 * (-y[..., :b].mean(-1) + y.square().mean(-1) / (4 * chi2_alpha)).sum(0)
+    critic_loss = critic_loss + (value - gamma * next_value).mean(-1)
     actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean(-1)
 
-    grad_y = y / (4 * chi2_alpha * b)
-    grad_y[..., :b] -= 1.0 / b
     first_is_min = q_pi[0] <= q_pi[1]
-    grad_q_pi = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(0.5 / b)
-    grad_q = torch.cat((grad_y, grad_q_pi), dim=-1).view(2 * n, 4 * b, 1)
-    critic_grads, grad_pre = agent.critic.hidden_backward(critic_inputs, grad_q)
+    grad_value = torch.stack((first_is_min, ~first_is_min)).to(q.dtype).mul_(0.5 / b)
+    grad_y = y / (8 * chi2_alpha * b)
+    grad_y[..., :b] -= 0.5 / b
+    grad_pi = grad_value.clone()
+    grad_pi[..., b:] += grad_y[..., b:]
+    grad_q = torch.cat((grad_y[..., :b], grad_pi, grad_value[..., b:]), -1)
+    critic_grads, grad_pre = agent.critic.hidden_backward(
+        critic_inputs, grad_q.view(2 * n, 4 * b, 1), param_rows=slice(0, 3 * b)
+    )
     grad_pre = side_by_side(grad_pre)  # (N, 4B, 2H)
-    grad_action = -matmul(grad_pre[:, 2 * b :], critic_w[:, od:].transpose(1, 2))
+    grad_value_pre = torch.cat((grad_pre[:, b : 2 * b], grad_pre[:, 3 * b :]), 1)
+    grad_action = -matmul(grad_value_pre, critic_w[:, od:].transpose(1, 2))
     actor_grads, grad_actor_pre = actor_backward(
         agent, [x[:, 2 * b :] for x in actor_inputs], pi, noise[1], grad_action, alpha
     )
 
-    # The states' rows reach the first layers through both their data and their a~ rows.
-    grad_s_pre = grad_pre[:, : 2 * b] + grad_pre[:, 2 * b :]
+    # The critics' first layers, from the first three blocks: s_E reaches them twice.
+    grad_pre = grad_pre[:, : 3 * b]
+    grad_s_pre = grad_pre[:, b:] + torch.cat(
+        (grad_pre[:, :b], torch.zeros_like(grad_pre[:, :b])), 1
+    )
     grad_critic_w = torch.cat(
         (
             matmul(s.transpose(1, 2), grad_s_pre),
-            matmul(torch.cat((a, pi.action), 1).transpose(1, 2), grad_pre),
+            matmul(rows_a[:, : 3 * b].transpose(1, 2), grad_pre),
         ),
         dim=1,
     )
