@@ -206,9 +206,8 @@ def iq_learn_gradients(
 
     # The critics' first layers, from the first three blocks: s_E reaches them twice.
     grad_pre = grad_pre[:, : 3 * b]
-    grad_s_pre = grad_pre[:, b:] + torch.cat(
-        (grad_pre[:, :b], torch.zeros_like(grad_pre[:, :b])), 1
-    )
+    grad_s_pre = grad_pre[:, b:].clone()  # rows of [s_E; s_A]
+    grad_s_pre[:, :b] += grad_pre[:, :b]
     grad_critic_w = torch.cat(
         (
             matmul(s.transpose(1, 2), grad_s_pre),
