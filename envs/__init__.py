@@ -70,6 +70,14 @@ DESCRIPTIONS: dict[str, str] = {
 #: two ants, the built-in variants and every variant registered since (``register_variant``).
 ANT_IDS: set[str] = {SHORT_NAMES[BASE_NAME], *(SHORT_NAMES[name] for name in VARIANTS)}
 
+#: The return that scores 0 where returns are negative (``transfer.analysis.stats``): uniform
+#: random actions' mean over ``random_return``'s 100 seeded episodes. Ids not here score the
+#: paper's plain ratio of returns.
+SCORE_FLOORS: dict[str, float] = {
+    "transfer/PointMazeLeft-v0": -45.455,
+    "transfer/PointMazeRight-v0": -45.653,
+}
+
 _SPEC_ID = re.compile(r"transfer/[A-Za-z0-9]+-[0-9a-f]{10}-v0")
 
 
@@ -187,11 +195,34 @@ def make(
         raise UnavailableEnvironmentError(f"{env_id} cannot be made here: {error}") from None
 
 
+def score_floor(name: str) -> float:
+    """The floor of ``name``'s scores (``SCORE_FLOORS``; 0 where it declares none)."""
+    return SCORE_FLOORS.get(resolve_env_id(name), 0.0)
+
+
+def random_return(name: str, episodes: int = 100, seed: int = 0) -> float:
+    """Mean true return of uniform random actions over ``episodes`` episodes, episode k reset
+    and its actions drawn with seed ``seed + k``."""
+    env = make(name)
+    total = 0.0
+    for k in range(episodes):
+        env.reset(seed=seed + k)
+        env.action_space.seed(seed + k)
+        done = False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += float(reward)
+            done = terminated or truncated
+    env.close()
+    return total / episodes
+
+
 __all__ = [
     "ANT_IDS",
     "DESCRIPTIONS",
     "EPISODE_STEPS",
     "MAZE_EPISODE_STEPS",
+    "SCORE_FLOORS",
     "SHORT_NAMES",
     "VARIANTS",
     "UnavailableEnvironmentError",
@@ -200,6 +231,8 @@ __all__ = [
     "is_spec_path",
     "label",
     "make",
+    "random_return",
     "register_variant",
     "resolve_env_id",
+    "score_floor",
 ]

@@ -223,3 +223,25 @@ def test_reward_heatmaps_of_maze_demonstrations_draw_the_mazes_true_reward() -> 
     for name in LAYOUTS:
         assert true_state_reward(envs.SHORT_NAMES[name]) is envs.maze.state_reward
     assert true_state_reward(envs.SHORT_NAMES["custom_ant"]) is envs.ant.state_reward
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_each_layouts_score_floor_is_what_random_actions_return_there(layout: str) -> None:
+    floor = envs.score_floor(layout)
+    assert floor < -40  # the maze's returns are negative: a plain ratio would read inverted
+    assert envs.random_return(layout) == pytest.approx(floor, abs=1e-3)
+
+
+def test_above_the_floor_a_better_return_scores_higher_even_when_returns_are_negative() -> None:
+    from transfer.analysis.stats import ratio_summary
+
+    floor = envs.score_floor("maze_right")
+    truth = [-7.0, -6.0, -8.0]
+    near, far = (
+        ratio_summary([0, 1, 2], [-10.0] * 3, truth, floor=floor),
+        ratio_summary([0, 1, 2], [-40.0] * 3, truth, floor=floor),
+    )
+    assert near.ratio > far.ratio > 0
+    assert ratio_summary([0, 1, 2], truth, truth, floor=floor).ratio == pytest.approx(1.0)
+    assert near.method == [-10.0] * 3 and near.floor == floor  # returns kept as measured
+    assert envs.score_floor("disabled_ant") == 0.0  # the ants keep the paper's plain ratio

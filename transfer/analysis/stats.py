@@ -9,6 +9,11 @@ its 95% interval is a paired percentile bootstrap over seeds (``scipy.stats.boot
 are resampled with their own ground truth), and the worst seed is min_i m_i / g_i. With fewer
 than three seeds no interval is given: a bootstrap over two values says nothing. Where every
 seed has the same ratio r, every paired resample has it too: the interval is [r, r].
+
+A destination whose returns are negative (the maze) declares a floor f, the mean return of
+random actions (``envs.score_floor``): every ratio is then taken of returns above it,
+(m - f) / (g - f), so 0 is a random policy, 1 is SAC on the true reward, and higher is better
+whatever the sign of the returns.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ class RatioSummary:
     ground_truth: list[float]
     """true return of SAC on the true reward, per seed"""
     per_seed: list[float]
-    """m_i / g_i"""
+    """(m_i - floor) / (g_i - floor)"""
     method_mean: float
     method_std: float
     """population std over seeds (ddof 0), as the paper's tables"""
@@ -49,6 +54,9 @@ class RatioSummary:
     worst_seed: int
     worst: float
     """min_i m_i / g_i"""
+    floor: float = 0.0
+    """the return that scores 0: a random policy's where the destination declares one, else 0
+    (the paper's plain ratio); every ratio above is of returns minus it"""
 
     def to_json(self) -> dict[str, Any]:
         document = asdict(self)
@@ -83,12 +91,18 @@ def _percentile_interval(data: tuple[np.ndarray, ...], statistic, seed: int) -> 
 
 
 def ratio_summary(
-    seeds: Sequence[int], method: Sequence[float], ground_truth: Sequence[float], seed: int = 0
+    seeds: Sequence[int],
+    method: Sequence[float],
+    ground_truth: Sequence[float],
+    seed: int = 0,
+    floor: float = 0.0,
 ) -> RatioSummary:
-    """Summarize paired per-seed returns; ``seed`` fixes the bootstrap's resampling."""
-    m, g = np.asarray(method, dtype=float), np.asarray(ground_truth, dtype=float)
-    if not (len(seeds) == len(m) == len(g)) or len(m) == 0:
+    """Summarize paired per-seed returns, as ratios of returns above ``floor``; ``seed`` fixes
+    the bootstrap's resampling."""
+    raw_m, raw_g = np.asarray(method, dtype=float), np.asarray(ground_truth, dtype=float)
+    if not (len(seeds) == len(raw_m) == len(raw_g)) or len(raw_m) == 0:
         raise ValueError("need one method and one ground-truth return per seed")
+    m, g = raw_m - floor, raw_g - floor
     per_seed = m / g
     interval = None
     if len(m) >= MIN_SEEDS_FOR_INTERVAL:
@@ -99,17 +113,18 @@ def ratio_summary(
     worst = int(np.argmin(per_seed))
     return RatioSummary(
         seeds=[int(s) for s in seeds],
-        method=m.tolist(),
-        ground_truth=g.tolist(),
+        method=raw_m.tolist(),
+        ground_truth=raw_g.tolist(),
         per_seed=per_seed.tolist(),
-        method_mean=float(m.mean()),
-        method_std=float(m.std()),
-        ground_truth_mean=float(g.mean()),
-        ground_truth_std=float(g.std()),
+        method_mean=float(raw_m.mean()),
+        method_std=float(raw_m.std()),
+        ground_truth_mean=float(raw_g.mean()),
+        ground_truth_std=float(raw_g.std()),
         ratio=float(_ratio_of_means(m, g)) if g.mean() != 0 else math.nan,
         interval=interval,
         worst_seed=int(seeds[worst]),
         worst=float(per_seed[worst]),
+        floor=float(floor),
     )
 
 

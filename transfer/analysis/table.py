@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+import envs
 from envs.ant import FEATURE_SETS
 from rewards import storage
 from transfer.analysis.stats import RatioSummary, paired_ratios, ratio_summary
@@ -144,6 +145,7 @@ def run_rows(run_dir: Path, matched: bool = False) -> list[Row]:
     if truth is None or not (truth / "done.json").is_file():
         raise TableError(f"{run_dir}: the ground-truth stage is not finished")
     ground_truth = storage.read_json(truth / "done.json", FINAL)["final"]["deterministic"]
+    floor = envs.score_floor(config["dst"])
     agreement = run_dir / "agreement.json"
     expect = {"kendall_tau": list}
     taus = storage.read_json(agreement, expect)["kendall_tau"] if agreement.is_file() else []
@@ -176,7 +178,7 @@ def run_rows(run_dir: Path, matched: bool = False) -> list[Row]:
             budget=config["budget"],
             changes=changes(config),
             readout=label,
-            summary=ratio_summary(config["seeds"], final, ground_truth),
+            summary=ratio_summary(config["seeds"], final, ground_truth, floor=floor),
             kendall_tau=float(np.mean(taus)) if scored else None,
             commit=commit,
         )
@@ -188,7 +190,7 @@ def run_rows(run_dir: Path, matched: bool = False) -> list[Row]:
                     dataclasses.replace(
                         row,
                         readout=matched_label(config["method"]),
-                        summary=ratio_summary(config["seeds"], early, ground_truth),
+                        summary=ratio_summary(config["seeds"], early, ground_truth, floor=floor),
                         kendall_tau=None,
                     )
                 )
@@ -216,6 +218,7 @@ def group(rows: list[Row]) -> list[Row]:
     groups: list[tuple[tuple, list[Row]]] = []
     for row in rows:
         key = (row.kind, row.budget, row.changes, row.readout, seed_pool(row.summary.seeds))
+        key += (row.summary.floor,)
         fits = [
             members
             for k, members in groups
@@ -233,6 +236,7 @@ def group(rows: list[Row]) -> list[Row]:
             seeds,
             [v for r in members for v in r.summary.method],
             [v for r in members for v in r.summary.ground_truth],
+            floor=members[0].summary.floor,
         )
         taus = [r.kendall_tau for r in members if r.kendall_tau is not None]
         commits = sorted({r.commit for r in members if r.commit})
@@ -272,7 +276,10 @@ def _on_seeds(summary: RatioSummary, seeds: list[int]) -> RatioSummary:
     """``summary`` restricted to ``seeds``."""
     at = [summary.seeds.index(s) for s in seeds]
     return ratio_summary(
-        seeds, [summary.method[i] for i in at], [summary.ground_truth[i] for i in at]
+        seeds,
+        [summary.method[i] for i in at],
+        [summary.ground_truth[i] for i in at],
+        floor=summary.floor,
     )
 
 

@@ -42,9 +42,12 @@ def write_report(
     curves.png. ``readouts`` maps a label to a stage result; the first is the headline. Without
     learned rewards (``extra["rewards"]`` empty: BC) there is no agreement to compute."""
     cfg = run.config
+    floor = envs.score_floor(cfg.dst)
     summaries = {
         label: {
-            mode: ratio_summary(cfg.seeds, result["final"][mode], baseline["final"][mode])
+            mode: ratio_summary(
+                cfg.seeds, result["final"][mode], baseline["final"][mode], floor=floor
+            )
             for mode in MODES
         }
         for label, result in readouts.items()
@@ -122,8 +125,14 @@ def write_report(
         f"{paper_text}. {reads}.",
         "",
         f"True return over {cfg.schedule.eval_episodes} episodes of {horizon} steps per seed at the end of training; mean +- "
-        "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds); 95% interval: paired "
-        "percentile bootstrap over seeds (scipy.stats.bootstrap).",
+        "std over seeds; ratio = mean / mean of SAC on the true reward (the same seeds)"
+        + (
+            f", both taken above {floor:.1f}, the mean return of random actions there (0: random, 1: "
+            "the ground truth)"
+            if floor
+            else ""
+        )
+        + "; 95% interval: paired percentile bootstrap over seeds (scipy.stats.bootstrap).",
         "",
         "| read-out | policy | return | ground-truth SAC | ratio | 95% CI | worst seed | paper ratio |",
         "|---|---|---|---|---|---|---|---|",
