@@ -221,23 +221,32 @@ def test_policy_file_round_trip_acts_like_the_agent(tmp_path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("members", "given_rewards", "threads"), [(1, False, 1), (2, True, 1), (3, False, 2)]
+    ("members", "given_rewards", "threads", "env", "hidden", "batch"),
+    [
+        (1, False, 1, "Pendulum-v1", (64, 64), 64),
+        (2, True, 1, "Pendulum-v1", (64, 64), 64),
+        (3, False, 2, "Pendulum-v1", (64, 64), 64),
+        (1, False, 1, "custom_ant", (64, 64), 256),  # the ants' shapes
+        (2, True, 1, "custom_ant", (37, 20, 9), 53),  # no size a multiple of a vector or a tile
+    ],
 )
 def test_native_update_equals_the_torch_one(
-    members: int, given_rewards: bool, threads: int
+    members: int, given_rewards: bool, threads: int, env: str, hidden: tuple, batch: int
 ) -> None:
     """One update from the same state by the C++ kernel and by torch ops: gradients, Adam
-    moments, parameters, targets and losses agree to rounding; with two threads the kernel
-    computes the members on parallel threads."""
+    moments, parameters, targets and losses agree to rounding, at the ants' shapes and at sizes
+    that leave every product's tiles a remainder; with two threads the kernel computes the
+    members on parallel threads."""
     torch.set_num_threads(threads)
-    agent = SAC("Pendulum-v1", list(range(members)), small_config(learning_starts=0, compile=True))
+    config = small_config(learning_starts=0, compile=True, hidden=hidden, batch_size=batch)
+    agent = SAC(env, list(range(members)), config)
     agent.learn(100)
     assert agent._step == agent._native_step, "the C++ kernel fell back to eager"
     opt = agent.optimizer
     state = (agent.params, agent.critic_target.flat, opt.exp_avg, opt.exp_avg_sq, opt.step_count)
     start = [t.clone() for t in state]
-    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent.noise(64)
-    rewards = torch.randn(members, 64) if given_rewards else None
+    index, noise = agent.buffer.sample_index(batch, agent.torch_gens), agent.noise(batch)
+    rewards = torch.randn(members, batch) if given_rewards else None
     results = []
     for step in (agent._native_step, agent._torch_step):
         for tensor, value in zip(state, start, strict=True):

@@ -1,10 +1,10 @@
-"""Build and load small C++ kernels that call the BLAS torch ships with (MKL's ``sgemm_``).
+"""Build and load small self-contained C++ kernels.
 
 A kernel is one C++ source file with ``extern "C"`` entry points, called through ctypes with
 raw pointers of contiguous tensors. It is compiled on first use with the system's ``g++`` for
 this very CPU (``-march=native``; the same requirement as ``torch.compile`` on a CPU) and cached
 under ``$TRANSFER_CACHE`` (default ``~/.cache/transfer``) by the hash of its source, the flags,
-the torch build and the CPU, so later processes load it in milliseconds.
+the compiler and the CPU, so later processes load it in milliseconds.
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ import subprocess
 import tempfile
 from functools import cache
 from pathlib import Path
-
-import torch
 
 COMPILE_FLAGS = ("-O3", "-march=native", "-ffast-math", "-fopenmp", "-std=c++17", "-fPIC")
 """``-ffast-math`` lets the compiler vectorize tanh/exp/log1p with glibc's vector math. It is
@@ -46,15 +44,12 @@ def load(source: Path) -> ctypes.CDLL:
     compiler = shutil.which(os.environ.get("CXX", "g++"))
     if compiler is None:
         raise RuntimeError("no C++ compiler found (set CXX or install g++)")
-    torch_lib = Path(torch.__file__).parent / "lib"
     text = Path(source).read_bytes()
     key = hashlib.sha256(
         b"\0".join(
             [
                 text,
                 " ".join(COMPILE_FLAGS).encode(),
-                torch.__version__.encode(),
-                str(torch_lib).encode(),
                 _cpu_signature().encode(),
                 compiler.encode(),
             ]
@@ -67,17 +62,7 @@ def load(source: Path) -> ctypes.CDLL:
             obj, lib = Path(tmp) / "kernel.o", Path(tmp) / "kernel.so"
             commands = [
                 [compiler, *COMPILE_FLAGS, "-c", str(source), "-o", str(obj)],
-                [
-                    compiler,
-                    "-shared",
-                    "-fopenmp",
-                    str(obj),
-                    "-o",
-                    str(lib),
-                    f"-L{torch_lib}",
-                    "-ltorch_cpu",
-                    f"-Wl,-rpath,{torch_lib}",
-                ],
+                [compiler, "-shared", "-fopenmp", str(obj), "-o", str(lib)],
             ]
             for command in commands:
                 done = subprocess.run(command, capture_output=True, text=True)
@@ -86,5 +71,5 @@ def load(source: Path) -> ctypes.CDLL:
             os.replace(lib, target)  # atomic: concurrent builders leave one complete file
     try:
         return ctypes.CDLL(str(target))
-    except OSError as error:  # e.g. a torch build without MKL: sgemm_ is not there
+    except OSError as error:  # e.g. a library the compiler linked is missing here
         raise RuntimeError(f"loading {target.name} failed: {error}") from error

@@ -2,9 +2,10 @@
 //
 // At (64, 64) networks and batch 256 an update is about 20 small matrix products; with torch
 // ops around them, framework overhead costs more than the products (bench/sac.py). Here the
-// products go straight to the BLAS that torch ships (MKL's sgemm_, found in libtorch_cpu), and
-// everything between them is a plain loop that the compiler vectorizes. Built and loaded by
-// transfer/common/native.py; tests/test_sac.py checks one update of it against the torch ops.
+// products are register-tiled loops written for these shapes (a BLAS's general sgemm is slower
+// on them, much slower on CPUs it does not tune for), and everything between them is a plain
+// loop that the compiler vectorizes. Built and loaded by transfer/rl/native.py;
+// tests/test_sac.py checks updates of it against the torch ops.
 //
 // Layout (as transfer/sac.py): params = [actors (n rows) | critics (2n rows: critic 1 of each
 // learner, then critic 2) | log_alpha (n)], each network row its layers' (weight (in, out)
@@ -15,22 +16,137 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
-extern "C" void sgemm_(const char*, const char*, const int*, const int*, const int*, const float*,
-                       const float*, const int*, const float*, const int*, const float*, float*,
-                       const int*);
-extern "C" int MKL_Set_Num_Threads_Local(int);
-
 namespace {
 
-// Row-major C (M x N) = op(A) op(B) + beta C: column-major BLAS computes C^T = op(B)^T op(A)^T.
+// The matrix products, written for these shapes (a few hundred rows, 1-192 columns, 1-256 inner)
+// rather than called from a BLAS: a tile of MR rows x NV vectors of C stays in registers while
+// the inner dimension streams past, each step one broadcast of A and NV loads of B's row. The
+// vector width is the widest this CPU has (-march=native): 16 floats with AVX-512, else 8.
+#if defined(__AVX512F__)
+constexpr int W = 16;
+#else
+constexpr int W = 8;
+#endif
+constexpr int MR = 6;  // 6 x 2 accumulators + 2 of B + 1 broadcast fit 16 registers of AVX2
+typedef float vec __attribute__((vector_size(W * 4)));
+typedef float vec_u __attribute__((vector_size(W * 4), aligned(4), may_alias));
+
+inline vec load(const float* p) { return *reinterpret_cast<const vec_u*>(p); }
+inline void store(float* p, vec v) { *reinterpret_cast<vec_u*>(p) = v; }
+
+// C[MR' x NV W] (+)= A[MR' x K] B[K x NV W], A's element (i, k) at A[i rs + k cs], B row-major.
+template <int R, int NV>
+inline void tile(int K, const float* A, std::ptrdiff_t rs, std::ptrdiff_t cs, const float* B, std::ptrdiff_t ldb,
+                 float* C, std::ptrdiff_t ldc, bool add) {
+  vec acc[R][NV];
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) acc[r][v] = vec{};
+  for (int k = 0; k < K; ++k) {
+    const float* b = B + k * ldb;
+    vec bv[NV];
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) bv[v] = load(b + v * W);
+    const float* a = A + k * cs;
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) {
+      const float ar = a[r * rs];
+#pragma GCC unroll 4
+      for (int v = 0; v < NV; ++v) acc[r][v] += ar * bv[v];
+    }
+  }
+#pragma GCC unroll 8
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int v = 0; v < NV; ++v) {
+      float* c = C + r * ldc + v * W;
+      store(c, add ? load(c) + acc[r][v] : acc[r][v]);
+    }
+}
+
+// Every row of a panel of NV W columns: whole tiles of MR rows, then one of the rest.
+template <int NV>
+void panel(int M, int K, const float* A, std::ptrdiff_t rs, std::ptrdiff_t cs, const float* B,
+           std::ptrdiff_t ldb, float* C, std::ptrdiff_t ldc, bool add) {
+  int i = 0;
+  for (; i + MR <= M; i += MR) tile<MR, NV>(K, A + i * rs, rs, cs, B, ldb, C + i * ldc, ldc, add);
+  const float* a = A + i * rs;
+  float* c = C + i * ldc;
+  switch (M - i) {
+    case 5: tile<5, NV>(K, a, rs, cs, B, ldb, c, ldc, add); break;
+    case 4: tile<4, NV>(K, a, rs, cs, B, ldb, c, ldc, add); break;
+    case 3: tile<3, NV>(K, a, rs, cs, B, ldb, c, ldc, add); break;
+    case 2: tile<2, NV>(K, a, rs, cs, B, ldb, c, ldc, add); break;
+    case 1: tile<1, NV>(K, a, rs, cs, B, ldb, c, ldc, add); break;
+    default: break;
+  }
+}
+
+// C (+)= A B with B row-major (K x N): panels of 2 W and W columns, the last N % W one by one.
+void broadcast_product(int M, int N, int K, const float* A, std::ptrdiff_t rs, std::ptrdiff_t cs,
+                       const float* B, std::ptrdiff_t ldb, float* C, std::ptrdiff_t ldc, bool add) {
+  int j = 0;
+  for (; j + 2 * W <= N; j += 2 * W) panel<2>(M, K, A, rs, cs, B + j, ldb, C + j, ldc, add);
+  if (j + W <= N) panel<1>(M, K, A, rs, cs, B + j, ldb, C + j, ldc, add), j += W;
+  for (; j < N; ++j)
+    for (int i = 0; i < M; ++i) {
+      float total = 0.f;
+      for (int k = 0; k < K; ++k) total += A[i * rs + k * cs] * B[k * ldb + j];
+      C[i * ldc + j] = add ? C[i * ldc + j] + total : total;
+    }
+}
+
+// C (+)= A B^T for few columns (N < W): rows of A (M x K) against rows of B (N x K), both
+// contiguous along k, NC columns at a time.
+void dot_product(int M, int N, int K, const float* A, int lda, const float* B, int ldb, float* C,
+                 int ldc, bool add) {
+  constexpr int NC = 8;
+  const int kv = K - K % W;
+  for (int i = 0; i < M; ++i) {
+    const float* a = A + size_t(i) * lda;
+    for (int j0 = 0; j0 < N; j0 += NC) {
+      const int nc = std::min(NC, N - j0);
+      vec acc[NC] = {};
+      for (int k = 0; k < kv; k += W) {
+        const vec av = load(a + k);
+        for (int j = 0; j < nc; ++j) acc[j] += av * load(B + size_t(j0 + j) * ldb + k);
+      }
+      for (int j = 0; j < nc; ++j) {
+        float total = 0.f;
+        for (int l = 0; l < W; ++l) total += acc[j][l];
+        for (int k = kv; k < K; ++k) total += a[k] * B[size_t(j0 + j) * ldb + k];
+        float& c = C[size_t(i) * ldc + j0 + j];
+        c = add ? c + total : total;
+      }
+    }
+  }
+}
+
+// Row-major C (M x N) = op(A) op(B), plus C when beta is 1 (beta is 0 or 1).
 void gemm(bool ta, bool tb, int M, int N, int K, const float* A, int lda, const float* B, int ldb,
           float* C, int ldc, float beta = 0.f) {
-  const char ca = ta ? 'T' : 'N', cb = tb ? 'T' : 'N';
-  const float one = 1.f;
-  sgemm_(&cb, &ca, &N, &M, &K, &one, B, &ldb, A, &lda, &beta, C, &ldc);
+  const bool add = beta != 0.f;
+  if (!ta && (tb || N == 1) && N < W) {  // few columns, each a row of B^T
+    dot_product(M, N, K, A, lda, B, tb ? ldb : 1, C, ldc, add);
+    return;
+  }
+  if (ta && !tb && N == 1 && ldc == 1) {  // a column C = A^T b, as the row C^T = b^T A
+    broadcast_product(1, M, K, B, 0, ldb, A, lda, C, M, add);
+    return;
+  }
+  thread_local std::vector<float> packed;
+  if (tb) {  // B^T, row-major K x N
+    packed.resize(size_t(K) * N);
+    for (int j = 0; j < N; ++j)
+      for (int k = 0; k < K; ++k) packed[size_t(k) * N + j] = B[size_t(j) * ldb + k];
+    B = packed.data(), ldb = N;
+  }
+  broadcast_product(M, N, K, A, ta ? 1 : lda, ta ? lda : 1, B, ldb, C, ldc, add);
 }
 
 float softplus(float x) { return std::max(x, 0.f) + std::log1p(std::exp(-std::fabs(x))); }
@@ -415,14 +531,11 @@ void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
   };
   const int workers = std::min(threads, p.n);
   if (workers <= 1) {
-    MKL_Set_Num_Threads_Local(threads);
     for (int m = 0; m < p.n; ++m) run(m);
-    MKL_Set_Num_Threads_Local(0);
   } else {
 #pragma omp parallel for num_threads(workers) schedule(static)
     for (int m = 0; m < p.n; ++m) {
       _mm_setcsr(csr);
-      MKL_Set_Num_Threads_Local(1);
       run(m);
     }
   }
