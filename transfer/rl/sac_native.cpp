@@ -149,7 +149,60 @@ void gemm(bool ta, bool tb, int M, int N, int K, const float* A, int lda, const 
   broadcast_product(M, N, K, A, ta ? 1 : lda, ta ? lda : 1, B, ldb, C, ldc, add);
 }
 
-float softplus(float x) { return std::max(x, 0.f) + std::log1p(std::exp(-std::fabs(x))); }
+// exp, log and tanh on whole vectors (Cephes' single-precision polynomials, within a few ulp):
+// libm's scalar calls cost more than all the products of an update's two policy samples.
+typedef int vint __attribute__((vector_size(W * 4)));
+
+inline vec splat(float x) { return vec{} + x; }
+
+inline vec vexp(vec x) {
+  x = x < splat(88.3f) ? x : splat(88.3f);
+  x = x > splat(-87.3f) ? x : splat(-87.3f);
+  const vec fx = x * 1.44269504088896341f + 0.5f;
+  vec n = __builtin_convertvector(__builtin_convertvector(fx, vint), vec);
+  n -= n > fx ? splat(1.f) : splat(0.f);  // floor
+  const vec r = x - n * 0.693359375f + n * 2.12194440e-4f;
+  vec p = splat(1.9875691500e-4f);
+  for (float c : {1.3981999507e-3f, 8.3334519073e-3f, 4.1665795894e-2f, 1.6666665459e-1f,
+                  5.0000001201e-1f})
+    p = p * r + c;
+  p = p * r * r + r + 1.f;
+  const vint bits = (__builtin_convertvector(n, vint) + 127) << 23;
+  vec scale;
+  __builtin_memcpy(&scale, &bits, sizeof scale);
+  return p * scale;
+}
+
+// log z for z in [1, 2]: z = m 2^e with m in [sqrt(1/2), sqrt(2)), then log(1 + (m - 1)).
+inline vec vlog_1_2(vec z) {
+  const vint big = z > splat(1.41421356237f);
+  const vec e = big ? splat(1.f) : splat(0.f);
+  const vec x = (big ? z * 0.5f : z) - 1.f;
+  vec y = splat(7.0376836292e-2f);
+  for (float c : {-1.1514610310e-1f, 1.1676998740e-1f, -1.2420140846e-1f, 1.4249322787e-1f,
+                  -1.6668057665e-1f, 2.0000714765e-1f, -2.4999993993e-1f, 3.3333331174e-1f})
+    y = y * x + c;
+  const vec x2 = x * x;
+  y = y * x * x2 - e * 2.12194440e-4f - 0.5f * x2;
+  return x + y + e * 0.693359375f;
+}
+
+inline vec vabs(vec x) { return x < splat(0.f) ? -x : x; }
+
+inline vec vtanh(vec x) {
+  const vec ax = vabs(x), z = x * x;
+  vec small = splat(-5.70498872745e-3f);
+  for (float c : {2.06390887954e-2f, -5.37397155531e-2f, 1.33314422036e-1f, -3.33332819422e-1f})
+    small = small * z + c;
+  small = small * z * x + x;
+  const vec big = 1.f - 2.f / (vexp(2.f * ax) + 1.f);
+  return ax < splat(0.625f) ? small : (x < splat(0.f) ? -big : big);
+}
+
+// softplus(x) = max(x, 0) + log(1 + exp(-|x|)).
+inline vec vsoftplus(vec x) {
+  return (x > splat(0.f) ? x : splat(0.f)) + vlog_1_2(1.f + vexp(-vabs(x)));
+}
 
 // One MLP of sizes sz[0] -> ... -> sz.back(): weight and bias of each layer, as pointers into a row.
 template <typename T>
@@ -263,28 +316,48 @@ void gather(const float* table, const int64_t* index, int count, int w, float* r
 
 // The tanh-Gaussian sample of transfer/policy.py for rows of actor outputs [mean | raw log-std]:
 // a = tanh(mean + std * noise) and log pi(a) (summed over actions), and what the backward needs.
+// The rows' means and raw log-stds are gathered into flat arrays first, so that every function
+// runs on whole vectors; the last count % W entries go through one padded vector.
 void squash(const float* out, const float* noise, int rows, int ad, float log_std_min,
-            float log_std_max, float* action, float* logp, float* std_ = nullptr,
+            float log_std_max, float* action, float* logp, Scratch& s, float* std_ = nullptr,
             float* tanh_raw = nullptr) {
-  const float half = 0.5f * (log_std_max - log_std_min);
-  const float half_log_2pi = 0.5f * std::log(2.f * float(M_PI)), log2 = std::log(2.f);
+  const auto scope = s.mark();
+  const size_t count = size_t(rows) * ad;
+  float *mean = s.take(count), *raw = s.take(count), *term = s.take(count);
   for (int r = 0; r < rows; ++r) {
-    const float *o = out + size_t(r) * 2 * ad, *e = noise + size_t(r) * ad;
-    float* a = action + size_t(r) * ad;
-    float total = 0.f;
-#pragma omp simd reduction(+ : total)
-    for (int i = 0; i < ad; ++i) {
-      const float tr = std::tanh(o[ad + i]);
-      const float log_std = log_std_min + half * (tr + 1.f);
-      const float sd = std::exp(log_std);
-      const float u = o[i] + sd * e[i];
-      a[i] = std::tanh(u);
-      if (std_) std_[size_t(r) * ad + i] = sd, tanh_raw[size_t(r) * ad + i] = tr;
-      // log N(u; mean, std) - log |d tanh(u)/du|, log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
-      total += -0.5f * e[i] * e[i] - log_std - half_log_2pi - 2.f * (log2 - u - softplus(-2.f * u));
+    std::copy_n(out + size_t(r) * 2 * ad, ad, mean + size_t(r) * ad);
+    std::copy_n(out + size_t(r) * 2 * ad + ad, ad, raw + size_t(r) * ad);
+  }
+  const float half = 0.5f * (log_std_max - log_std_min);
+  const float constant = 0.5f * std::log(2.f * float(M_PI)) + 2.f * std::log(2.f);
+  auto block = [&](size_t i, size_t n) {  // entries [i, i + n), n <= W
+    vec m{}, rw{}, e{};
+    std::copy_n(mean + i, n, reinterpret_cast<float*>(&m));
+    std::copy_n(raw + i, n, reinterpret_cast<float*>(&rw));
+    std::copy_n(noise + i, n, reinterpret_cast<float*>(&e));
+    const vec tr = vtanh(rw);
+    const vec log_std = log_std_min + half * (tr + 1.f);
+    const vec sd = vexp(log_std);
+    const vec u = m + sd * e;
+    const vec a = vtanh(u);
+    // log N(u; mean, std) - log |d tanh(u)/du|, log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
+    const vec t = -0.5f * e * e - log_std - constant + 2.f * (u + vsoftplus(-2.f * u));
+    std::copy_n(reinterpret_cast<const float*>(&a), n, action + i);
+    std::copy_n(reinterpret_cast<const float*>(&t), n, term + i);
+    if (std_) {
+      std::copy_n(reinterpret_cast<const float*>(&sd), n, std_ + i);
+      std::copy_n(reinterpret_cast<const float*>(&tr), n, tanh_raw + i);
     }
+  };
+  size_t i = 0;
+  for (; i + W <= count; i += W) block(i, W);
+  if (i < count) block(i, count - i);
+  for (int r = 0; r < rows; ++r) {
+    float total = 0.f;
+    for (int k = 0; k < ad; ++k) total += term[size_t(r) * ad + k];
     logp[r] = total;
   }
+  s.release(scope);
 }
 
 // First layers where the inputs meet the weights: x (B x od) @ [actor | critic 1 | critic 2]'s
@@ -365,7 +438,7 @@ void member_gradients(const Problem& p, int m, Scratch& s) {
     relu_sum(ps2, H3, nullptr, 0, 1, actor.b[0], B, H, x[0]);
     float *out = s.take(size_t(B) * 2 * ad), *a2 = s.take(size_t(B) * ad), *logp2 = s.take(B);
     hidden_forward(actor, asz, B, x, out, s);
-    squash(out, eps2, B, ad, p.log_std_min, p.log_std_max, a2, logp2);
+    squash(out, eps2, B, ad, p.log_std_min, p.log_std_max, a2, logp2, s);
     float *tmp = s.take(size_t(B) * H), *q_next[2];
     for (int k = 0; k < 2; ++k) {
       gemm(false, false, B, H, ad, a2, ad, target[k].w[0] + od * H, H, tmp, H);
@@ -396,7 +469,7 @@ void member_gradients(const Problem& p, int m, Scratch& s) {
   float *tanh_raw = s.take(size_t(B) * ad), *logp = s.take(B);
   float* a_pi = acat + size_t(B) * ad;  // [a; a~]: the critics' action inputs
   std::copy_n(a, size_t(B) * ad, acat);
-  squash(out, eps, B, ad, p.log_std_min, p.log_std_max, a_pi, logp, std_, tanh_raw);
+  squash(out, eps, B, ad, p.log_std_min, p.log_std_max, a_pi, logp, s, std_, tanh_raw);
 
   // One pass of each critic over [(s, a); (s, a~)]: the first half trains it, the second only
   // carries L_pi to a~.
