@@ -245,38 +245,73 @@ def test_native_update_equals_the_torch_one(
     opt = agent.optimizer
     state = (agent.params, agent.critic_target.flat, opt.exp_avg, opt.exp_avg_sq, opt.step_count)
     start = [t.clone() for t in state]
-    index, noise = agent.buffer.sample_index(batch, agent.torch_gens), agent.noise(batch)
-    rewards = torch.randn(members, batch) if given_rewards else None
+    updates = 3
+    index = torch.stack(
+        [agent.buffer.sample_index(batch, agent.torch_gens) for _ in range(updates)]
+    )
+    noise = torch.stack([agent.noise(batch) for _ in range(updates)])
+    rewards = torch.randn(updates, members, batch) if given_rewards else None
+
+    def one_at_a_time(index, rewards, noise):
+        for u in range(updates):
+            metrics = agent._native_step(
+                index[u : u + 1], None if rewards is None else rewards[u : u + 1], noise[u : u + 1]
+            )
+        return metrics
+
     results = []
-    for step in (agent._native_step, agent._torch_step):
+    for step in (agent._native_step, one_at_a_time, agent._torch_step):
         for tensor, value in zip(state, start, strict=True):
             tensor.copy_(value)
-        metrics = step(index, None, rewards, noise)
+        metrics = step(index, rewards, noise)
         results.append(([t.clone() for t in (*state, agent.grad)], metrics))
-    (native, native_metrics), (eager, eager_metrics) = results
-    assert opt.steps == int(start[-1]) + 1 and not torch.equal(native[0], start[0])
-    for a, b in zip(native, eager, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    (native, native_metrics), (single, single_metrics), (eager, eager_metrics) = results
+    assert opt.steps == int(start[-1]) + updates and not torch.equal(native[0], start[0])
+    for a, b, c in zip(native, single, eager, strict=True):
+        assert torch.equal(a, b), "a block of updates in one call differs from one at a time"
+        torch.testing.assert_close(a, c, rtol=1e-4, atol=1e-6)
     for key, value in eager_metrics.items():
+        assert torch.equal(native_metrics[key], single_metrics[key])
         torch.testing.assert_close(native_metrics[key], value, rtol=1e-4, atol=1e-5)
     torch.set_num_threads(1)
 
 
+@pytest.mark.parametrize("compile", [True, False])
+def test_count_updates_in_one_call_equal_as_many_calls_of_one(compile: bool) -> None:
+    """``SAC.update(count=U)`` draws every minibatch and noise as U calls of one, in the same
+    order from each learner's own stream, so the two leave the same parameters, optimizer
+    state, targets and random streams, bit for bit."""
+    config = small_config(learning_starts=0, compile=compile)
+    agents = [SAC("Pendulum-v1", [0, 1], config).learn(100) for _ in range(2)]
+    block = agents[0].update(learned=False, count=5)
+    for _ in range(5):
+        single = agents[1].update(learned=False)
+    assert agents[0].updates == agents[1].updates == 105
+    for a, b in zip(agents[0].state()[0].values(), agents[1].state()[0].values(), strict=True):
+        assert torch.equal(a, b)
+    for key in block:
+        assert torch.equal(block[key], single[key])
+    assert torch.equal(agents[0].noise(8), agents[1].noise(8))  # the streams stand level
+
+
 def test_the_kernel_refuses_inputs_it_would_misread() -> None:
     agent = SAC("Pendulum-v1", [0, 1], small_config(learning_starts=0, compile=True)).learn(100)
-    index, noise = agent.buffer.sample_index(64, agent.torch_gens), agent.noise(64)
+    index, noise = agent.buffer.sample_index(64, agent.torch_gens)[None], agent.noise(64)[None]
     params = agent.params.clone()
     bad = [
         (index.int(), None, noise, "index must be"),
-        (index[:, :32], None, noise, "index must be"),
+        (index[:, :, :32], None, noise, "index must be"),
+        (index[0], None, noise, "index must be"),
+        (index[:0], None, noise[:0], "at least one update"),
         (index + agent.buffer.size, None, noise, "outside the 100 stored"),
         (index, None, noise.double(), "noise"),
-        (index, torch.zeros(2, 64, dtype=torch.float64), noise, "rewards"),
-        (index, torch.zeros(2, 32), noise, "rewards"),
+        (torch.cat([index, index]), None, noise, "noise"),
+        (index, torch.zeros(1, 2, 64, dtype=torch.float64), noise, "rewards"),
+        (index, torch.zeros(1, 2, 32), noise, "rewards"),
     ]
     for args in bad:
         with pytest.raises(ValueError, match=args[-1]):
-            agent._native_step(args[0], None, args[1], args[2])
+            agent._native_step(*args[:3])
     torch.testing.assert_close(agent.params, params, rtol=0, atol=0)  # nothing was written
 
 
@@ -310,3 +345,18 @@ def test_torch_compiled_gradients_equal_the_eager_ones(recwarn) -> None:
     compiled = agent.grad.clone()
     agent.compute_gradients(batch, rewards, next_noise, noise)
     torch.testing.assert_close(compiled, agent.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_update_every_takes_its_steps_first_then_their_updates_in_one_block() -> None:
+    config = small_config(learning_starts=3, update_every=5, compile=True)
+    agent, by_hand = (SAC("Pendulum-v1", [0, 1], config) for _ in range(2))
+    agent.learn(4)
+    assert agent.updates == 0  # steps 1-4: no block is due yet
+    agent.learn(6)
+    assert agent.updates == 10  # blocks after steps 5 and 10
+    for steps in (5, 5):
+        for _ in range(steps):
+            by_hand.step_envs(random=by_hand.steps < config.learning_starts)
+        by_hand.update(count=steps)
+    for a, b in zip(agent.state()[0].values(), by_hand.state()[0].values(), strict=True):
+        assert torch.equal(a, b)

@@ -102,6 +102,10 @@ class SACConfig:
     """uniform random actions (and no updates) for this many env steps per learner"""
     updates_per_step: int = 1
     """gradient updates per env step"""
+    update_every: int = 1
+    """env steps between updates: every ``update_every`` steps (counted from the first),
+    ``update_every x updates_per_step`` updates in one block (Stable-Baselines3's
+    ``train_freq``); 1 updates after every step"""
     device: str = "cpu"
     """torch device of the networks ('cuda' for a GPU)"""
     flush_denormals: bool = True
@@ -130,6 +134,7 @@ class SACConfig:
                 "buffer_size: at least batch_size": self.buffer_size < max(self.batch_size, 1),
                 "learning_starts: at least 0": self.learning_starts < 0,
                 "updates_per_step: at least 1": self.updates_per_step < 1,
+                "update_every: at least 1": self.update_every < 1,
             },
             self,
         )
@@ -259,22 +264,33 @@ class SAC:
         learned: bool = False,
         newest_left_out: int = 0,
         gradients: Gradients | None = None,
+        count: int = 1,
     ) -> dict[str, torch.Tensor]:
-        """One gradient step of every learner, on the env's rewards or, with ``learned``, on the
-        buffer's relabelled ones (``learn`` keeps them current; the ``newest_left_out`` latest
-        transitions, not relabelled yet, are not drawn); with ``gradients`` the step follows
-        that instead of SAC's own losses (on the torch path). Returns per-learner losses."""
+        """``count`` gradient steps of every learner, on the env's rewards or, with ``learned``,
+        on the buffer's relabelled ones (``learn`` keeps them current; the ``newest_left_out``
+        latest transitions, not relabelled yet, are not drawn); with ``gradients`` the steps
+        follow that instead of SAC's own losses (on the torch path). The kernel takes all
+        ``count`` in one call; each step's minibatch and noise are drawn as by ``count`` calls
+        of one, in the same order, so the result is the same. Returns the last step's
+        per-learner losses."""
         cfg = self.config
-        index = self.buffer.sample_index(cfg.batch_size, self.torch_gens, newest_left_out)
-        rewards = self.buffer.learned_rewards(index).to(self.device) if learned else None
+        draws = []
+        for _ in range(count):
+            index = self.buffer.sample_index(cfg.batch_size, self.torch_gens, newest_left_out)
+            rewards = self.buffer.learned_rewards(index) if learned else None
+            draws.append((index, rewards, self.noise(cfg.batch_size)))
         if gradients is None:
-            metrics = self._step(index, None, rewards, self.noise(cfg.batch_size))
+            index, rewards, noise = zip(*draws, strict=True)
+            rewards = None if rewards[0] is None else torch.stack(rewards)
+            metrics = self._step(torch.stack(index), rewards, torch.stack(noise))
         else:
-            batch = self.buffer.batch(index, self.device)
-            metrics = gradients(batch, batch.rewards if rewards is None else rewards)
-            self.optimizer.step(self.grad)
-            self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
-        self.updates += 1
+            for index, rewards, _ in draws:
+                batch = self.buffer.batch(index, self.device)
+                given = batch.rewards if rewards is None else rewards.to(self.device)
+                metrics = gradients(batch, given)
+                self.optimizer.step(self.grad)
+                self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
+        self.updates += count
         return metrics
 
     def policy_sample(self, obs: torch.Tensor) -> TanhGaussianSample:
@@ -286,38 +302,33 @@ class SAC:
         return squash(*mlp(self.actor.views, obs).chunk(2, dim=-1), noise)
 
     def _torch_step(
-        self,
-        index: torch.Tensor,
-        batch: Batch | None,
-        rewards: torch.Tensor | None,
-        noise: torch.Tensor,
+        self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """One update on the minibatch at ``index`` (``batch``, if already gathered) with the
-        ``noise`` of ``noise``, by torch ops; ``rewards`` None means the stored ones."""
-        batch = batch or self.buffer.batch(index, self.device)
-        rewards = batch.rewards if rewards is None else rewards
-        next_noise, noise = noise.to(self.device, non_blocking=True)
-        metrics = self._compute(batch, rewards, next_noise, noise)
-        self.optimizer.step(self.grad)
-        self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
+        """Updates on the minibatches at ``index`` (U, N, B) with the noise ``noise``
+        (U, 2, N, B, act), one after another, by torch ops; ``rewards`` (U, N, B), None for
+        the stored ones. Returns the last update's losses."""
+        for u in range(len(index)):
+            batch = self.buffer.batch(index[u], self.device)
+            given = batch.rewards if rewards is None else rewards[u].to(self.device)
+            next_noise, noise_u = noise[u].to(self.device, non_blocking=True)
+            metrics = self._compute(batch, given, next_noise, noise_u)
+            self.optimizer.step(self.grad)
+            self.critic_target.flat.lerp_(self.critic.flat, self.config.tau)
         return metrics
 
     def _native_step(
-        self,
-        index: torch.Tensor,
-        batch: Batch | None,
-        rewards: torch.Tensor | None,
-        noise: torch.Tensor,
+        self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """``_torch_step`` by the C++ kernel, which gathers the minibatch itself; built on first
-        use, and replaced by the eager torch version if it cannot be (e.g. no compiler)."""
+        """``_torch_step`` by the C++ kernel, which gathers the minibatches itself, all in one
+        call; built on first use, and replaced by the eager torch version if it cannot be (e.g.
+        no compiler)."""
         if not hasattr(self, "_native_update"):
             try:
                 self._native_update = NativeUpdate(self)
             except RuntimeError as error:
                 warnings.warn(f"{error}; SAC continues without the C++ kernel", stacklevel=2)
                 self._step, self._compute = self._torch_step, self.compute_gradients
-                return self._step(index, batch, rewards, noise)
+                return self._step(index, rewards, noise)
         return self._native_update(index, rewards, noise)
 
     def _compiled_gradients(self, *args: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -387,7 +398,8 @@ class SAC:
         on_step: Callable[[SAC], None] | None = None,
     ) -> SAC:
         """Take ``steps`` more env steps per learner, with ``updates_per_step`` updates after each
-        once ``learning_starts`` steps have passed. Continues from where the last call stopped.
+        once ``learning_starts`` steps have passed (in blocks, with ``update_every``). Continues
+        from where the last call stopped.
 
         With ``reward_fn`` the updates use its rewards instead of the env's: it is fixed for the
         call, so every stored transition is relabelled once now, and new ones in blocks of
@@ -422,13 +434,13 @@ class SAC:
                             "length": length,
                         }
                     )
-            if not warm_up:
-                for _ in range(cfg.updates_per_step):
-                    last = self.update(
-                        learned=reward_fn is not None,
-                        newest_left_out=pending,
-                        gradients=gradients,
-                    )
+            if not warm_up and self.steps % cfg.update_every == 0:
+                last = self.update(
+                    learned=reward_fn is not None,
+                    newest_left_out=pending,
+                    gradients=gradients,
+                    count=cfg.update_every * cfg.updates_per_step,
+                )
             if log and self.steps % log_every == 0 and last:
                 elapsed = time.perf_counter() - start
                 log(

@@ -1,8 +1,8 @@
-"""One SAC update by the C++ kernel (``sac_native.cpp``): its arguments and their checks.
+"""SAC updates by the C++ kernel (``sac_native.cpp``): its arguments and their checks.
 
-The kernel gathers the minibatch from the replay buffer's tables itself, computes the same
+The kernel gathers each minibatch from the replay buffer's tables itself, computes the same
 gradients as ``SAC.compute_gradients``, takes the Adam step and moves the target critics, all
-through raw pointers. ``NativeUpdate`` fills in once what stays put between updates (sizes,
+through raw pointers, for a block of U updates in one call. ``NativeUpdate`` fills in once what stays put between updates (sizes,
 settings, the buffers, parameters and optimizer state it reads and writes) and refuses, as a
 Python error, any per-update input that the kernel would read out of bounds or misread.
 """
@@ -26,7 +26,7 @@ METRICS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy")
 
 
 class NativeUpdate:
-    """The kernel bound to one agent; call it with a minibatch's slots, rewards and noise.
+    """The kernel bound to one agent; call it with U minibatches' slots, rewards and noise.
 
     Raises RuntimeError when the kernel cannot be built or loaded (the caller falls back)."""
 
@@ -43,6 +43,7 @@ class NativeUpdate:
                 agent.act_dim,
                 buf.capacity,
                 0,  # threads, set per call
+                0,  # updates, set per call
                 len(cfg.hidden),
                 *cfg.hidden,
             ],
@@ -76,13 +77,18 @@ class NativeUpdate:
     def check(self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor) -> None:
         """The kernel trusts its pointers: refuse what it would read out of bounds or misread."""
         agent = self.agent
-        n, batch = agent.n, agent.config.batch_size
+        if index.dim() != 3 or len(index) == 0:
+            raise ValueError(
+                f"SAC kernel: index must be (updates, learners, batch) for at least one update, "
+                f"got shape {tuple(index.shape)}"
+            )
+        n, batch, updates = agent.n, agent.config.batch_size, len(index)
         expected = (
-            (index, torch.int64, (n, batch), "index"),
-            (noise, torch.float32, (2, n, batch, agent.act_dim), "noise"),
+            (index, torch.int64, (updates, n, batch), "index"),
+            (noise, torch.float32, (updates, 2, n, batch, agent.act_dim), "noise"),
         )
         if rewards is not None:
-            expected += ((rewards, torch.float32, (n, batch), "rewards"),)
+            expected += ((rewards, torch.float32, (updates, n, batch), "rewards"),)
         for tensor, dtype, shape, name in expected:
             if (
                 tensor.dtype != dtype
@@ -102,14 +108,15 @@ class NativeUpdate:
     def __call__(
         self, index: torch.Tensor, rewards: torch.Tensor | None, noise: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """One update of every learner; ``rewards`` None means the stored ones. Returns the
-        per-learner losses, the temperature and the entropy, as ``SAC.compute_gradients``."""
+        """``len(index)`` updates of every learner, in order; ``rewards`` None means the stored
+        ones. Returns the last update's per-learner losses, temperature and entropy, as
+        ``SAC.compute_gradients``."""
         rewards = None if rewards is None else rewards.contiguous()
         self.check(index, rewards, noise)
         metrics = torch.empty(len(METRICS), self.agent.n)
         arrays = self.arrays
         arrays[0], arrays[6] = index.data_ptr(), None if rewards is None else rewards.data_ptr()
         arrays[7], arrays[11] = noise.data_ptr(), metrics.data_ptr()
-        self.dims[5] = torch.get_num_threads()
+        self.dims[5], self.dims[6] = torch.get_num_threads(), len(index)
         self.kernel(self.dims.ctypes.data, self.reals.ctypes.data, arrays)
         return dict(zip(METRICS, metrics, strict=True))

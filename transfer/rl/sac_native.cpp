@@ -563,57 +563,9 @@ void adam(float* param, const float* grad, float* exp_avg, float* exp_avg_sq, si
   }
 }
 
-}  // namespace
-
-extern "C" {
-
-// One SAC update of every learner: gradients, an Adam step of every parameter, and the Polyak
-// step of the target critics.
-// dims: n, batch, obs, act, capacity, threads, hidden layers L, hidden sizes (L);
-// reals: gamma, target_entropy, log_std_min, log_std_max, actor, critic and alpha step sizes,
-// beta1, beta2, eps, tau;
-// arrays: index (int64), the five tables (observations, actions, rewards, next observations,
-// terminated), rewards (or null), noise (2 x n x batch x act: for a', then for a~), params,
-// target critics, grad (out), metrics (out, 5 x n: critic loss, actor loss, alpha loss, alpha,
-// entropy), Adam's exp_avg, exp_avg_sq and step count (a float, incremented here).
-void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
-  Problem p;
-  p.n = int(dims[0]), p.batch = int(dims[1]), p.obs = int(dims[2]), p.act = int(dims[3]);
-  p.capacity = int(dims[4]);
-  const int threads = int(dims[5]);
-  p.hidden.assign(dims + 7, dims + 7 + dims[6]);
-  p.actor_sizes = {p.obs}, p.critic_sizes = {p.obs + p.act};
-  for (int h : p.hidden) p.actor_sizes.push_back(h), p.critic_sizes.push_back(h);
-  p.actor_sizes.push_back(2 * p.act), p.critic_sizes.push_back(1);
-  p.actor_numel = numel(p.actor_sizes), p.critic_numel = numel(p.critic_sizes);
-  p.gamma = float(reals[0]), p.target_entropy = float(reals[1]);
-  p.log_std_min = float(reals[2]), p.log_std_max = float(reals[3]);
-  auto in = [&](int i) { return static_cast<const float*>(arrays[i]); };
-  p.index = static_cast<const int64_t*>(arrays[0]);
-  p.obs_table = in(1), p.act_table = in(2), p.rew_table = in(3), p.next_obs_table = in(4);
-  p.term_table = in(5), p.rewards = in(6), p.next_noise = in(7);
-  p.noise = p.next_noise + size_t(p.n) * p.batch * p.act;
-  p.params = in(8), p.target = in(9);
-  p.grad = static_cast<float*>(arrays[10]), p.metrics = static_cast<float*>(arrays[11]);
-
-  const unsigned csr = _mm_getcsr();  // the caller's denormal mode, for every worker thread
-  auto run = [&](int m) {
-    thread_local Scratch scratch;
-    scratch.reset();
-    member_gradients(p, m, scratch);
-  };
-  const int workers = std::min(threads, p.n);
-  if (workers <= 1) {
-    for (int m = 0; m < p.n; ++m) run(m);
-  } else {
-#pragma omp parallel for num_threads(workers) schedule(static)
-    for (int m = 0; m < p.n; ++m) {
-      _mm_setcsr(csr);
-      run(m);
-    }
-  }
-
-  // Adam on [actors | critics | log_alpha], each with its step size, then the targets.
+// After the gradients: Adam on [actors | critics | log_alpha], each with its step size, then
+// the target critics' Polyak step.
+void optimizer_step(const Problem& p, const double* reals, void* const* arrays) {
   const size_t sizes[3] = {size_t(p.n) * p.actor_numel, size_t(2 * p.n) * p.critic_numel,
                            size_t(p.n)};
   float* param = static_cast<float*>(arrays[8]);
@@ -631,6 +583,64 @@ void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
   const float tau = float(reals[10]);
 #pragma omp simd
   for (size_t i = 0; i < sizes[1]; ++i) target[i] += tau * (critic[i] - target[i]);
+}
+
+}  // namespace
+
+extern "C" {
+
+// U SAC updates of every learner, one after another: each its gradients, an Adam step of every
+// parameter and the Polyak step of the target critics; the same as U calls of one update.
+// dims: n, batch, obs, act, capacity, threads, updates U, hidden layers L, hidden sizes (L);
+// reals: gamma, target_entropy, log_std_min, log_std_max, actor, critic and alpha step sizes,
+// beta1, beta2, eps, tau;
+// arrays: index (int64, U x n x batch), the five tables (observations, actions, rewards, next
+// observations, terminated), rewards (U x n x batch, or null: the stored ones), noise
+// (U x 2 x n x batch x act: for a', then for a~), params, target critics, grad (out), metrics
+// (out, the last update's, 5 x n: critic loss, actor loss, alpha loss, alpha, entropy), Adam's
+// exp_avg, exp_avg_sq and step count (a float, incremented per update).
+void sac_update(const int64_t* dims, const double* reals, void* const* arrays) {
+  Problem p;
+  p.n = int(dims[0]), p.batch = int(dims[1]), p.obs = int(dims[2]), p.act = int(dims[3]);
+  p.capacity = int(dims[4]);
+  const int threads = int(dims[5]), updates = int(dims[6]);
+  p.hidden.assign(dims + 8, dims + 8 + dims[7]);
+  p.actor_sizes = {p.obs}, p.critic_sizes = {p.obs + p.act};
+  for (int h : p.hidden) p.actor_sizes.push_back(h), p.critic_sizes.push_back(h);
+  p.actor_sizes.push_back(2 * p.act), p.critic_sizes.push_back(1);
+  p.actor_numel = numel(p.actor_sizes), p.critic_numel = numel(p.critic_sizes);
+  p.gamma = float(reals[0]), p.target_entropy = float(reals[1]);
+  p.log_std_min = float(reals[2]), p.log_std_max = float(reals[3]);
+  auto in = [&](int i) { return static_cast<const float*>(arrays[i]); };
+  p.obs_table = in(1), p.act_table = in(2), p.rew_table = in(3), p.next_obs_table = in(4);
+  p.term_table = in(5);
+  p.params = in(8), p.target = in(9);
+  p.grad = static_cast<float*>(arrays[10]), p.metrics = static_cast<float*>(arrays[11]);
+  const size_t draws = size_t(p.n) * p.batch, noise = draws * p.act;
+  const unsigned csr = _mm_getcsr();  // the caller's denormal mode, for every worker thread
+  const int workers = std::min(threads, p.n);
+
+  for (int u = 0; u < updates; ++u) {
+    p.index = static_cast<const int64_t*>(arrays[0]) + u * draws;
+    p.rewards = in(6) ? in(6) + u * draws : nullptr;
+    p.next_noise = in(7) + u * 2 * noise;
+    p.noise = p.next_noise + noise;
+    auto run = [&](int m) {
+      thread_local Scratch scratch;
+      scratch.reset();
+      member_gradients(p, m, scratch);
+    };
+    if (workers <= 1) {
+      for (int m = 0; m < p.n; ++m) run(m);
+    } else {
+#pragma omp parallel for num_threads(workers) schedule(static)
+      for (int m = 0; m < p.n; ++m) {
+        _mm_setcsr(csr);
+        run(m);
+      }
+    }
+    optimizer_step(p, reals, arrays);
+  }
 }
 
 }  // extern "C"
