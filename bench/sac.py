@@ -1,22 +1,23 @@
-"""SAC gradient updates per second: this SAC, Stable-Baselines3's, populations, and the floor.
+"""SAC gradient updates per second: this SAC beside Stable-Baselines-Jax (SBX) and Stable-Baselines3.
 
 Identical settings for all (obs 111 / act 8 as Custom-Ant, (64, 64) ReLU, batch 256, CPU,
-replay buffer pre-filled with random transitions, only ``update`` timed):
+replay buffer pre-filled with random transitions, only the update timed, denormals flushed):
 
-- this SAC, one learner and populations of 4 and 8 (learner-updates/s), with torch ops
-  ("eager") and with ``SACConfig(compile=True)`` ("compiled": on a CPU the C++ kernel
-  ``transfer/sac_native.cpp``), at 1 and 2 torch threads (the summary takes the best of each);
-- Stable-Baselines3 SAC (``model.train``), at 1 and 2 threads;
-- the machine's matrix-product rate (a large float32 matmul; the best of seven samples spread
-  over the run, since the load of a shared machine varies) and the arithmetic floor of one
-  update it implies (the products the update needs, ``update_flops``, at that rate); the
-  distance to it is given for the fastest configuration and for each thread count. The fastest
-  single learner is taken at two threads only if it is at least 5% faster there than at one:
-  a second core that adds less would not be used, and it halves the floor, so run-to-run noise
-  alone would otherwise decide which floor is reported.
+- this SAC (the C++ kernel, ``SACConfig(compile=True)``): one update per call (``SAC.update()``,
+  as the pipelines run it), 64 updates per call (``SAC.update(count=64)``), and populations of
+  4 and 8 learners (learner-updates/s, 64 per call);
+- SBX's SAC (JAX): ``train(gradient_steps=1)`` and ``train(gradient_steps=64)``, its fastest
+  path (64 updates in one jitted loop);
+- Stable-Baselines3's SAC: ``train(gradient_steps=1)``.
 
-Run: ``python bench/sac.py [--seconds S]``. The last line is one JSON object.
-Stable-Baselines3 is a bench-only dependency (``pip install -e ".[bench]"``).
+The process pins itself to one core (``os.sched_setaffinity``; ``--core``) with one thread in
+every library, and times the contenders in alternating windows, ``--rounds`` rounds of
+``--seconds`` each, so that other load on the machine falls on all of them alike; a rate is the
+median of its rounds. Each update's matrix products (``update_flops``) at the machine's large
+matmul rate give the arithmetic floor, for scale. A contender whose package is missing is
+skipped (``pip install -e ".[bench]"`` for SB3, ``".[bench-sbx]"`` for SBX).
+
+Run: ``python bench/sac.py [--seconds S] [--rounds R]``. The last line is one JSON object.
 """
 
 from __future__ import annotations
@@ -26,31 +27,33 @@ import itertools
 import json
 import os
 import platform
+import statistics
 import time
+from collections.abc import Callable
+
+# One thread everywhere, set before any of the libraries starts its pools.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault(
+    "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+)
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import numpy as np
 import torch
 
-OBS, ACT, HIDDEN, BATCH = 111, 8, (64, 64), 256
+OBS, ACT, HIDDEN, BATCH, BLOCK = 111, 8, (64, 64), 256, 64
+
+#: A contender: a call that takes some updates and returns how many learner-updates it took.
+Contender = Callable[[], int]
 
 
-def rate(fn, seconds: float, warmup: int = 20) -> float:
-    for _ in range(warmup):
-        fn()
-    count, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        fn()
-        count += 1
-    return count / elapsed
-
-
-def ours(members: int, seconds: float, compile: bool = False) -> float:
+def ours(members: int, count: int) -> Contender:
     from transfer.rl.sac import SAC, SACConfig
 
     agent = SAC(
         "custom_ant",
         list(range(members)),
-        SACConfig(hidden=HIDDEN, batch_size=BATCH, buffer_size=20_000, compile=compile),
+        SACConfig(hidden=HIDDEN, batch_size=BATCH, buffer_size=20_000, compile=True),
     )
     rng = np.random.default_rng(0)
     buf = agent.buffer
@@ -59,29 +62,16 @@ def ours(members: int, seconds: float, compile: bool = False) -> float:
     buf.actions[:] = rng.uniform(-1, 1, buf.actions.shape)
     buf.rewards[:] = rng.standard_normal(buf.rewards.shape)
     buf.size = buf.capacity
-    return members * rate(agent.update, seconds)
+
+    def call() -> int:
+        agent.update(count=count)
+        return members * count
+
+    return call
 
 
-def stable_baselines3(seconds: float) -> float:
-    import gymnasium as gym
-    from stable_baselines3 import SAC as SB3SAC
-    from stable_baselines3.common.logger import configure
-
-    class Spaces(gym.Env):
-        observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
-        action_space = gym.spaces.Box(-1, 1, (ACT,), np.float32)
-
-    model = SB3SAC(
-        "MlpPolicy",
-        Spaces(),
-        batch_size=BATCH,
-        buffer_size=20_000,
-        learning_starts=0,
-        policy_kwargs={"net_arch": list(HIDDEN)},
-        device="cpu",
-        seed=0,
-    )
-    model.set_logger(configure(None, []))
+def _filled(model) -> None:
+    """5,000 random transitions in an SB3 or SBX model's replay buffer."""
     rng = np.random.default_rng(0)
     for _ in range(5_000):
         model.replay_buffer.add(
@@ -92,12 +82,58 @@ def stable_baselines3(seconds: float) -> float:
             np.zeros(1),
             [{}],
         )
-    return rate(lambda: model.train(gradient_steps=1, batch_size=BATCH), seconds)
+
+
+def _spaces():
+    import gymnasium as gym
+
+    class Spaces(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (ACT,), np.float32)
+
+    return Spaces()
+
+
+def peer(package: str, gradient_steps: int) -> Contender:
+    """SBX's (``package="sbx"``) or SB3's SAC, ``train(gradient_steps)`` per call."""
+    from stable_baselines3.common.logger import configure
+
+    if package == "sbx":
+        from sbx import SAC as PeerSAC
+    else:
+        from stable_baselines3 import SAC as PeerSAC
+    extra = {} if package == "sbx" else {"device": "cpu"}
+    model = PeerSAC(
+        "MlpPolicy",
+        _spaces(),
+        batch_size=BATCH,
+        buffer_size=20_000,
+        learning_starts=0,
+        policy_kwargs={"net_arch": list(HIDDEN)},
+        seed=0,
+        **extra,
+    )
+    model.set_logger(configure(None, []))
+    _filled(model)
+
+    def call() -> int:
+        model.train(gradient_steps=gradient_steps, batch_size=BATCH)
+        return gradient_steps
+
+    return call
+
+
+def window(call: Contender, seconds: float) -> float:
+    """Learner-updates per second over one window of at least ``seconds``."""
+    count, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        count += call()
+    return count / elapsed
 
 
 def matmul_gflops(seconds: float, size: int = 1024) -> float:
     a, b = torch.randn(size, size), torch.randn(size, size)
-    return rate(lambda: a @ b, seconds, warmup=3) * 2 * size**3 / 1e9
+    return window(lambda: (a @ b, 1)[1], seconds) * 2 * size**3 / 1e9
 
 
 def update_flops() -> float:
@@ -117,8 +153,6 @@ def update_flops() -> float:
         return sum(a * b for a, b in itertools.pairwise(sizes))
 
     actor_rest, critic_rest = macs((*HIDDEN, 2 * ACT)), macs((*HIDDEN, 1))  # after layer 0
-    # Per sampled transition. First layers' observation rows: s @ [actor | critic 1 | critic 2]
-    # and s' @ [actor | target 1 | target 2]; both critics' action rows: ACT x 2h.
     first_rows, action_rows = 2 * OBS * 3 * h, ACT * 2 * h
     actor = 2 * actor_rest  # actor after its first layer, over [s'; s]
     target = action_rows + 2 * critic_rest  # target critics on (s', a')
@@ -131,74 +165,94 @@ def update_flops() -> float:
     return 2.0 * BATCH * (forward + backward)
 
 
+def contenders() -> tuple[dict[str, Contender], list[str]]:
+    """Every contender that can run here, and a note for each one that cannot."""
+    builders: dict[str, Callable[[], Contender]] = {
+        "ours_1_per_call": lambda: ours(1, 1),
+        f"ours_{BLOCK}_per_call": lambda: ours(1, BLOCK),
+        f"ours_population_4_{BLOCK}_per_call": lambda: ours(4, BLOCK),
+        f"ours_population_8_{BLOCK}_per_call": lambda: ours(8, BLOCK),
+        "sbx_1_per_call": lambda: peer("sbx", 1),
+        f"sbx_{BLOCK}_per_call": lambda: peer("sbx", BLOCK),
+        "sb3_1_per_call": lambda: peer("sb3", 1),
+    }
+    built, missing = {}, []
+    for name, build in builders.items():
+        try:
+            built[name] = build()
+        except ImportError as error:
+            missing.append(f"{name}: skipped ({error.name or error} is not installed)")
+    return built, missing
+
+
+def pin(core: int | None) -> str:
+    if not hasattr(os, "sched_setaffinity"):
+        return "not pinned (no sched_setaffinity here)"
+    allowed = sorted(os.sched_getaffinity(0))
+    core = allowed[0] if core is None else core
+    os.sched_setaffinity(0, {core})
+    return f"pinned to core {core}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seconds", type=float, default=8.0, help="timing window per measurement")
+    parser.add_argument("--seconds", type=float, default=3.0, help="one timing window")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds of windows")
+    parser.add_argument("--core", type=int, default=None, help="core to pin to (default: first)")
     args = parser.parse_args()
-    s = args.seconds
+    pinned = pin(args.core)
+    torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as SAC sets it, for every contender alike
-    results: dict[str, float] = {}
-    for threads in (1, 2):
-        torch.set_num_threads(threads)
-        # The machine's matrix-product rate: the best of samples spread over the run.
-        rates = [matmul_gflops(s / 8)]
-        results[f"sb3_{threads}t"] = stable_baselines3(s)
-        for variant, compile in (("eager", False), ("compiled", True)):
-            for members in (1, 4, 8):
-                rates.append(matmul_gflops(s / 8))
-                results[f"{variant}_{members}_{threads}t"] = ours(members, s, compile)
-            print(
-                f"{threads} thread(s), {variant}: ours {results[f'{variant}_1_{threads}t']:.0f} updates/s, "
-                f"population 4 {results[f'{variant}_4_{threads}t']:.0f} and 8 {results[f'{variant}_8_{threads}t']:.0f} "
-                f"learner-updates/s; SB3 {results[f'sb3_{threads}t']:.0f}",
-                flush=True,
-            )
-        results[f"matmul_gflops_{threads}t"] = max(rates)
-        print(
-            f"{threads} thread(s): matmul {max(rates):.1f} GFLOP/s (samples {min(rates):.0f}-{max(rates):.0f})"
-        )
+    built, missing = contenders()
+    for call in built.values():  # warm-up: kernels built, JAX compiled, caches filled
+        window(call, 1.0)
+    rounds: dict[str, list[float]] = {name: [] for name in built}
+    matmul = []
+    for r in range(args.rounds):
+        matmul.append(matmul_gflops(args.seconds / 4))
+        for name, call in built.items():
+            rounds[name].append(window(call, args.seconds))
+        print(f"round {r + 1}/{args.rounds} done", flush=True)
+    rate = {name: statistics.median(values) for name, values in rounds.items()}
 
-    def best(members: int) -> tuple[float, str]:
-        keys = [f"{v}_{members}_{t}t" for v in ("eager", "compiled") for t in (1, 2)]
-        key = max(keys, key=results.__getitem__)
-        return results[key], key
-
-    def best_at(threads: int) -> float:  # fastest single learner at this thread count
-        return max(results[f"{v}_1_{threads}t"] for v in ("eager", "compiled"))
-
-    def floor_at(threads: int) -> float:
-        return results[f"matmul_gflops_{threads}t"] * 1e9 / flops
-
+    print(f"\n{platform.processor() or platform.machine()}, {pinned}, one thread each")
+    print("| SAC | updates/s (median) | rounds' range |")
+    print("|---|---|---|")
+    for name, values in rounds.items():
+        print(f"| {name} | {rate[name]:,.0f} | {min(values):,.0f}-{max(values):,.0f} |")
+    for line in missing:
+        print(line)
+    ratios = {}
+    ours_best = max(rate["ours_1_per_call"], rate[f"ours_{BLOCK}_per_call"])
+    if f"sbx_{BLOCK}_per_call" in rate:
+        sbx_best = max(rate["sbx_1_per_call"], rate[f"sbx_{BLOCK}_per_call"])
+        ratios = {
+            "ours_vs_sbx_fastest": ours_best / sbx_best,
+            "ours_vs_sbx_one_step": ours_best / rate["sbx_1_per_call"],
+            "ours_1_per_call_vs_sbx_fastest": rate["ours_1_per_call"] / sbx_best,
+            "population_8_vs_sbx_fastest": rate[f"ours_population_8_{BLOCK}_per_call"] / sbx_best,
+        }
+    if "sb3_1_per_call" in rate:
+        ratios["ours_vs_sb3"] = ours_best / rate["sb3_1_per_call"]
+    for name, value in ratios.items():
+        print(f"{name}: {value:.2f}x")
     flops = update_flops()
-    single, single_key = best(1)
-    if single_key.endswith("_2t") and single < 1.05 * best_at(1):
-        single_key = max((f"{v}_1_1t" for v in ("eager", "compiled")), key=results.__getitem__)
-        single = results[single_key]
-    population_8, population_8_key = best(8)
-    sb3 = max(results["sb3_1t"], results["sb3_2t"])
-    threads = int(single_key.split("_")[-1][0])
-    floor = floor_at(threads)
+    floor = max(matmul) * 1e9 / flops
+    print(
+        f"update: {flops / 1e9:.4f} GFLOP of products; at the large matmul's {max(matmul):.0f} "
+        f"GFLOP/s the floor is {floor:,.0f} updates/s, ours {ours_best / floor:.2f}x of it"
+    )
     summary = {
         "machine": f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, torch {torch.__version__}",
-        "ours_updates_per_s": round(single, 1),
-        "ours_configuration": single_key,
-        "sb3_updates_per_s": round(sb3, 1),
-        "ratio_vs_sb3": round(single / sb3, 2),
-        "population_4_learner_updates_per_s": round(best(4)[0], 1),
-        "population_8_learner_updates_per_s": round(population_8, 1),
-        "population_8_configuration": population_8_key,
-        "ratio_population_8_vs_sb3": round(population_8 / sb3, 2),
+        "pinned": pinned,
+        "updates_per_s": {k: round(v, 1) for k, v in rate.items()},
+        "rounds": {k: [round(x, 1) for x in v] for k, v in rounds.items()},
+        "ratios": {k: round(v, 2) for k, v in ratios.items()},
+        "matmul_gflops": round(max(matmul), 1),
         "update_gflop": round(flops / 1e9, 4),
-        "matmul_gflops": round(results[f"matmul_gflops_{threads}t"], 1),
         "floor_updates_per_s": round(floor, 1),
-        "ours_vs_floor": round(floor / single, 2),
-        "ours_vs_floor_by_threads": {t: round(floor_at(t) / best_at(t), 2) for t in (1, 2)},
-        "raw": {k: round(v, 1) for k, v in results.items()},
+        "skipped": missing,
     }
-    print(
-        f"update: {flops / 1e9:.3f} GFLOP -> floor {floor:.0f} updates/s at {summary['matmul_gflops']} GFLOP/s; "
-        f"ours is {summary['ours_vs_floor']}x the floor's time"
-    )
     print(json.dumps(summary))
 
 
