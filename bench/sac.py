@@ -123,6 +123,17 @@ def peer(package: str, gradient_steps: int) -> Contender:
     return call
 
 
+def rate(fn: Callable[[], object], seconds: float, warmup: int = 20) -> float:
+    """Calls of ``fn`` per second over ``seconds``, after ``warmup`` calls (the other benches')."""
+    for _ in range(warmup):
+        fn()
+    count, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        fn()
+        count += 1
+    return count / elapsed
+
+
 def window(call: Contender, seconds: float) -> float:
     """Learner-updates per second over one window of at least ``seconds``."""
     count, start = 0, time.perf_counter()
