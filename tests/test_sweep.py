@@ -624,8 +624,9 @@ def test_status_of_a_failed_cell_ends_with_the_last_line_of_its_log(tmp_path) ->
     assert failure(cell) == " -- failed: error: no reward named 'r'"
 
 
-#: Every committed sweep spec, each in the folder of the study it belongs to (sweeps/README.md).
-SPECS = sorted((ROOT / "sweeps").rglob("*.toml"))
+#: Every committed sweep spec, each in the folder of the study it belongs to (sweeps/README.md);
+#: sweeps/table1/ holds transfer.table1's specs instead (tests/test_table1.py).
+SPECS = sorted(p for p in (ROOT / "sweeps").rglob("*.toml") if p.parent.name != "table1")
 
 
 def test_the_sweep_specs_are_grouped_by_study_and_each_is_indexed() -> None:
