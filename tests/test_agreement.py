@@ -67,3 +67,27 @@ def test_kendall_tau_counts_agreeing_pairs() -> None:
     assert kendall_tau([1, 2, 3], [1, 3, 2]) == pytest.approx(1 / 3)  # 2 of 3 pairs agree
     assert np.isnan(kendall_tau([1.0], [2.0]))
     assert np.isnan(step_correlation(np.ones(5), np.arange(5.0)))
+
+
+def test_diagnosis_says_whether_the_reward_or_the_optimiser_failed_each_seed() -> None:
+    from transfer.analysis.agreement import diagnosis
+
+    def policy(label: str, seed: int, true: float, learned: list[float]) -> dict:
+        return {"policy": label, "seed": seed, "true_return": true, "learned_returns": learned}
+
+    mine, truth = "SAC on the learned reward", "SAC on the true reward"
+    result = {
+        "rewards": ["r0@1", "r1@1", "r2@1"],  # one reward per seed, in the members' order
+        "policies": [
+            policy(mine, 5, 95.0, [1.0, 0.0, 0.0]),  # within 0.9 of its ground truth
+            policy(mine, 3, 40.0, [0.0, 9.0, 0.0]),  # short; reward 1 pays the better one more
+            policy(mine, 4, 40.0, [0.0, 0.0, 9.0]),  # short; reward 2 pays its own more
+            policy(truth, 5, 100.0, [0.0, 0.0, 0.0]),
+            policy(truth, 3, 100.0, [0.0, 12.0, 0.0]),
+            policy(truth, 4, 100.0, [0.0, 0.0, 8.0]),
+        ],
+    }
+    verdicts = {v["seed"]: v["verdict"] for v in diagnosis(result)}
+    assert verdicts == {5: "reached", 3: "optimiser", 4: "reward"}
+    result["rewards"] = ["one@1"]  # one reward for every seed (a control): its column is 0
+    assert diagnosis(result)[1]["learned_returns"] == [0.0, 0.0]

@@ -35,7 +35,7 @@ from rewards.registry import Artifact, Registry, RegistryError, load_folder
 from transfer.common.checkpoint import latest_checkpoint
 from transfer.common.rollouts import AGREEMENT_SEED, PolicyFn, rollout
 from transfer.errors import TransferError
-from transfer.methods import stage_label
+from transfer.methods import REWARD_READOUTS, stage_label
 from transfer.rl.policy import Policy
 
 
@@ -255,6 +255,47 @@ def run_agreement(
     storage.atomic_write_json(run_dir / "agreement.json", result)
     (run_dir / "agreement.md").write_text(markdown(result) + "\n")
     return result
+
+
+#: A reward transfer's seed falls short where its policy's true return is under this share of
+#: the ground truth's (the same seed's SAC on the true reward).
+SHORTFALL = 0.9
+
+
+def diagnosis(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """Whether the reward or the optimiser failed, per seed of a reward transfer scored by
+    ``run_agreement``. A seed whose policy on the learned reward reaches ``SHORTFALL`` of the
+    ground truth's true return is ``reached``; short of it, its reward (the one it was trained
+    on) either pays the ground truth's better policy more than its own (``optimiser``: SAC did
+    not find what the reward asks for) or not (``reward``: it pays for the weaker policy)."""
+    learned, truth = (
+        {p["seed"]: p for p in result["policies"] if p["policy"] == label}
+        for label in (REWARD_READOUTS["last"][1], "SAC on the true reward")
+    )
+    verdicts = []
+    for k, seed in enumerate(learned):  # the run's members in order, as its rewards
+        if seed not in truth:
+            continue
+        mine, best = learned[seed], truth[seed]
+        reward = k if len(result["rewards"]) > 1 else 0  # one reward per seed, or one for all
+        if mine["true_return"] >= SHORTFALL * best["true_return"]:
+            verdict = "reached"
+        elif best["learned_returns"][reward] > mine["learned_returns"][reward]:
+            verdict = "optimiser"
+        else:
+            verdict = "reward"
+        verdicts.append(
+            {
+                "seed": seed,
+                "verdict": verdict,
+                "true_returns": [mine["true_return"], best["true_return"]],
+                "learned_returns": [
+                    mine["learned_returns"][reward],
+                    best["learned_returns"][reward],
+                ],
+            }
+        )
+    return verdicts
 
 
 def expert_policy(demos: Path, env: gym.Env) -> tuple[tuple[str, None, Policy] | None, str | None]:

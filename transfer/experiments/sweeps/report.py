@@ -65,6 +65,7 @@ def matrix_entries(folder: Path, sweep: Sweep, finished: list[Cell]) -> dict[str
     the headline read-out's ratio to the destination's ground truth with its 95% interval,
     worst seed, per-seed ratios and the rewards' Kendall tau (where ``transfer.agreement``
     scored them), a setting's seed groups merged."""
+    from transfer.analysis.agreement import diagnosis
     from transfer.analysis.table import group, run_rows
 
     matrix: dict[str, Any] = {}
@@ -80,9 +81,16 @@ def matrix_entries(folder: Path, sweep: Sweep, finished: list[Cell]) -> dict[str
                     continue
                 rows = [run_rows(folder / "cells" / c.name)[0] for c in cells]  # the headline
                 (row,) = group(rows)
+                verdicts = [
+                    v
+                    for c in cells
+                    if (scored := folder / "cells" / c.name / "agreement.json").is_file()
+                    for v in diagnosis(storage.read_json(scored, {"policies": list}))
+                ]
                 matrix.setdefault(experiment, {}).setdefault(setting.name, {})[dst] = {
                     **row.summary.to_json(),
                     "kendall_tau": row.kendall_tau,
+                    "diagnosis": verdicts,
                     "cells": [c.name for c in cells],
                 }
     return matrix
@@ -114,10 +122,35 @@ def matrix_report(folder: Path, sweep: Sweep, finished: list[Cell]) -> list[str]
                 + " | ".join(entry_text(row.get(d)) for d in sweep.destinations)
                 + " |"
             )
-        lines.append("")
+        lines += ["", *diagnosis_lines(settings)]
     if matrix:
         plot_matrix(folder / "matrix.png", sweep, matrix)
     return lines
+
+
+def diagnosis_lines(settings: dict[str, Any]) -> list[str]:
+    """Where a seed fell short of the ground truth, whether its reward or SAC failed
+    (``transfer.analysis.agreement.diagnosis``), one bullet per cell."""
+    lines = []
+    for name, row in settings.items():
+        for dst, entry in row.items():
+            short = [v for v in entry.get("diagnosis", []) if v["verdict"] != "reached"]
+            if not short:
+                continue
+            parts = []
+            for v in short:
+                (mine, best), (paid_mine, paid_best) = v["true_returns"], v["learned_returns"]
+                why = (
+                    "the optimiser: its reward pays the ground truth's policy more"
+                    if v["verdict"] == "optimiser"
+                    else "the reward: it pays its own weaker policy at least as much"
+                )
+                parts.append(
+                    f"seed {v['seed']}, {why} (true return {mine:.1f} against {best:.1f}; "
+                    f"learned {paid_mine:.1f} against {paid_best:.1f})"
+                )
+            lines.append(f"- {name} -> {dst}: " + "; ".join(parts) + ".")
+    return [*lines, ""] if lines else []
 
 
 def entry_text(entry: dict[str, Any] | None) -> str:
