@@ -711,14 +711,17 @@ def test_clamp_shares_count_the_states_on_each_bound_before_the_output_standardi
 
 
 def test_the_readmes_tables_are_what_the_table_command_makes_of_the_committed_rows() -> None:
-    """README.md's Table 2 and methods tables are ``python -m transfer.table --readme``'s output
-    from results/table2.json, so that they cannot drift from the record
+    """README.md's Table 2, methods and new tasks tables are ``python -m transfer.table
+    --readme``'s output from results/table2.json, the matrix and the multi-source runs, so that they cannot drift from the record
     (``python -m transfer.table --readme --write`` rewrites them)."""
     from rewards import storage
     from transfer.analysis import readme
+    from transfer.table import new_tasks_record
 
     text = (ROOT / "README.md").read_text()
-    made = readme.blocks(storage.read_json(ROOT / "results" / "table2.json"))
+    made = readme.blocks(
+        storage.read_json(ROOT / "results" / "table2.json"), new_tasks_record(ROOT)
+    )
     assert set(made) == set(readme.BLOCKS)
     for name, block in made.items():
         assert readme.extract(text, name) == block, (
@@ -731,9 +734,13 @@ def test_the_readme_command_writes_the_tables_between_their_markers_and_only_the
 ) -> None:
     from rewards import storage
     from transfer.analysis import readme
+    from transfer.table import new_tasks_record
 
-    made = readme.blocks(storage.read_json(ROOT / "results" / "table2.json"))
+    made = readme.blocks(
+        storage.read_json(ROOT / "results" / "table2.json"), new_tasks_record(ROOT)
+    )
     stale = "# title\n\nbefore\n<!-- table2:begin -->\nold\n<!-- table2:end -->\nbetween\n"
+    stale += "<!-- new_tasks:begin -->\n<!-- new_tasks:end -->\n"
     stale += "<!-- methods:begin -->\n<!-- methods:end -->\nafter\n"
     target = tmp_path / "README.md"
     target.write_text(stale)

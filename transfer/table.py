@@ -16,7 +16,7 @@ changed setting with the defaults' run of the same experiment, budget and read-o
 CHANGES`` pairs every other setting with the run of that one instead, as the table's "changes"
 column prints it (e.g. a regularizer against the run without it).
 
-``--readme`` prints the README's two generated tables (Table 2's headline and the methods'
+``--readme`` prints the README's generated tables (Table 2's headline, the methods', the new tasks'
 rows) from the committed rows, ``results/table2.json`` (``--rows``); with ``--write`` it
 rewrites them in README.md, between their markers (``transfer.analysis.readme``).
 ``--package-rows`` prints the committed rows a run's report quotes (every paper-budget row and
@@ -150,12 +150,25 @@ def iterations_list(text: str) -> list[int]:
     return values
 
 
+def new_tasks_record(root: Path) -> dict:
+    """The new tasks' block's inputs from the checkout at ``root``: the matrix's ``matrix.json``
+    and each source set's headline summary (None where its run has not finished)."""
+    sources = {}
+    for label, folder in readme.SOURCE_SETS:
+        try:
+            sources[label] = run_rows(root / folder)[0].summary.to_json()
+        except TableError:
+            sources[label] = None
+    return {"matrix": storage.read_json(root / readme.MATRIX / "matrix.json"), "sources": sources}
+
+
 def write_readme(args) -> int:
     """``--readme``: print the README's generated tables; with ``--write``, put them in place."""
     if args.runs:
         raise UsageError(f"--readme reads {args.rows}: give it no RUN_DIR")
     try:
-        blocks = readme.blocks(storage.read_json(args.rows))
+        root = args.rows.resolve().parent.parent  # the checkout of results/table2.json
+        blocks = readme.blocks(storage.read_json(args.rows), new_tasks_record(root))
         if args.write:
             check_output_file(args.readme, "--readme")
             text = args.readme.read_text() if args.readme.is_file() else ""

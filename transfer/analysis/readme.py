@@ -1,4 +1,5 @@
-"""The README's two generated tables, made from the committed Table 2 rows (``results/table2.json``).
+"""The README's generated tables, made from the committed record: Table 2's rows
+(``results/table2.json``), the transfer matrix (``matrix.json``) and the multi-source runs.
 
 ``python -m transfer.table --readme`` prints each block; ``--readme --write`` rewrites the
 README's blocks in place, each between its markers (``<!-- table2:begin -->`` ...
@@ -10,6 +11,8 @@ reads no file.
 - ``table2``: the headline, ML-IRL at the paper budget on the untouched seeds 300-305, the default
   and the paper's setting, beside the paper's own Table 2.
 - ``methods``: every method at the quick budget on the tuning seeds 0-5, beside the paper's.
+- ``new_tasks``: the transfer matrix of the default and its control into the ant variants, and
+  the reward of all 111 entries learned from one, two and three robots, into Disabled-Ant.
 """
 
 from __future__ import annotations
@@ -22,7 +25,23 @@ from transfer.errors import TransferError
 from transfer.learners.registry import learner
 from transfer.methods import REWARD_READOUTS
 
-BLOCKS = ("table2", "methods")
+BLOCKS = ("table2", "methods", "new_tasks")
+
+#: The new tasks' record, relative to the checkout: the matrix's folder, and per source set the
+#: run folder of its reward of all 111 entries sent into Disabled-Ant (quick, seeds 0-2).
+MATRIX = "results/new-tasks/matrix-ant-quick"
+SOURCE_SETS = (
+    ("Custom-Ant alone", "results/sweeps/table2-all-quick/cells/reward-all-seeds0+1+2"),
+    (
+        "Custom-Ant and Ant-Long-Legs",
+        "results/new-tasks/multisource/reward-all-custom_ant+ant_long_legs-seeds0+1+2",
+    ),
+    (
+        "Custom-Ant, Ant-Long-Legs and Ant-Heavy-Torso",
+        "results/new-tasks/multisource/"
+        "reward-all-custom_ant+ant_long_legs+ant_heavy_torso-seeds0+1+2",
+    ),
+)
 KINDS = ("reward_transfer", "data_transfer")
 
 
@@ -200,9 +219,45 @@ def methods(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def blocks(rows: list[dict]) -> dict[str, str]:
+def summary_text(summary: dict | None) -> str:
+    if summary is None:
+        return "pending"
+    low, high = summary["interval"] or (summary["ratio"], summary["ratio"])
+    return f"**{summary['ratio']:.2f}** [{low:.2f}, {high:.2f}], worst {summary['worst']:.2f}"
+
+
+def new_tasks(record: dict) -> str:
+    """The matrix's finished columns (its reward-transfer settings by destination) and the
+    source sets' row; ``record`` is ``{"matrix": matrix.json, "sources": {label: summary or
+    None}}``."""
+    matrix = record["matrix"]["matrix"].get("reward", {})
+    columns = [
+        d for d in record["matrix"]["destinations"] if any(d in row for row in matrix.values())
+    ]
+    lines = [
+        "| reward transfer from Custom-Ant, quick, seeds 0-2 | " + " | ".join(columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for setting, row in sorted(matrix.items(), key=lambda item: item[0] == "control"):
+        cells = [summary_text(row.get(d)) for d in columns]
+        lines.append(f"| {setting} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| a reward of all 111 entries into Disabled-Ant, learned from | ratio [95% CI], worst seed |",
+        "|---|---|",
+    ]
+    for label, summary in record["sources"].items():
+        lines.append(f"| {label} | {summary_text(summary)} |")
+    return "\n".join(lines)
+
+
+def blocks(rows: list[dict], new_tasks_record: dict) -> dict[str, str]:
     """Each generated block of the README, by name."""
-    return {"table2": table2(rows), "methods": methods(rows)}
+    return {
+        "table2": table2(rows),
+        "methods": methods(rows),
+        "new_tasks": new_tasks(new_tasks_record),
+    }
 
 
 def markers(name: str) -> tuple[str, str]:
