@@ -28,6 +28,8 @@ method = "ml_irl"
 name = "ml_irl_state_action"
 method = "ml_irl"
 set = {{ "learner.reward_inputs" = "state_action" }}
+[[methods]]
+name = "bc"
 """
 
 
@@ -51,15 +53,17 @@ def test_table1_runs_each_cell_once_with_its_tasks_budget_and_reports_the_papers
     )
     assert code == 0, stderr
     cells = {p.parent.name: json.loads(p.read_text()) for p in out.glob("pendulum/*/result.json")}
-    assert set(cells) == {"ml_irl_state", "ml_irl_state_action"}
+    assert set(cells) == {"ml_irl_state", "ml_irl_state_action", "bc"}
+    inputs = {"ml_irl_state": "state", "ml_irl_state_action": "state_action", "bc": None}
     for name, result in cells.items():
         assert [r["seed"] for r in result["results"]] == [0, 1, 2] and result["iterations"] == 1
         assert "learner.sac_steps=200" in result["command"]  # the task's budget reached the cell
-        assert result["inputs"] == ("state_action" if name.endswith("action") else "state")
+        assert result["inputs"] == inputs[name]  # BC learns a policy and no reward
+    assert all(r["reward"] is None for r in cells["bc"]["results"])
     code, stderr = in_process(
         "transfer.table1", "run", str(spec), "--out", str(out), "--no-progress", progress_flag=False
     )
-    assert code == 0 and stderr.count(": done") == 2  # finished cells are not run again
+    assert code == 0 and stderr.count(": done") == 3  # finished cells are not run again
     code, stderr = in_process("transfer.table1", "report", str(out), progress_flag=False)
     assert code == 0, stderr
     table = json.loads((out / "table1.json").read_text())
@@ -80,8 +84,8 @@ def test_table1_runs_each_cell_once_with_its_tasks_budget_and_reports_the_papers
     [
         (lambda s: s + 'colour = "red"\n', "unknown keys"),
         (
-            lambda s: s.replace('method = "ml_irl"\n[[methods]]', 'method = "bc"\n[[methods]]'),
-            "reward learners only",
+            lambda s: s.replace('method = "ml_irl"\n[[methods]]', 'method = "mle"\n[[methods]]'),
+            "mle",
         ),
         (lambda s: s.replace('env = "Pendulum-v1"', 'env = "no_such_env"'), "no_such_env"),
         (lambda s: s.replace('expert = "', 'expert = "/nowhere'), "no expert demonstrations"),

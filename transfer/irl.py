@@ -9,6 +9,9 @@ measure). Writes ``DIR/result.json`` and ``DIR/metrics.jsonl``; resumes from
 ``DIR`` when it holds a checkpoint (the same command again, or with more ``--iterations``; other
 settings are refused), and exports nothing again once ``DIR/result.json`` is there.
 
+``--method bc`` learns a policy and no reward: it is measured by its return alone (Table 1's
+BC), and nothing is exported.
+
 ``--env custom_ant,ant_long_legs --demos A.safetensors,B.safetensors`` learns one reward from
 several sources at once (ML-IRL, GAIL: each source with its own demonstrations and SAC agents,
 every source weighted equally; ``transfer.learners.sources``), and measures it on each source's
@@ -102,7 +105,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--iterations", type=positive, default=40, help="iterations (reward updates)"
     )
-    add_method_option(parser, reward_only=True)
+    add_method_option(parser, reward_only=False)
     parser.add_argument("--name", default=None, help="registry name (default: METHOD-ENV-seedS)")
     parser.add_argument(
         "--held-out-episodes",
@@ -189,7 +192,7 @@ def check_resume(args, learner: RewardLearner, config: LearnerConfig) -> None:
     """A checkpoint resumes only with the options it was started with (more ``--iterations``
     and ``--eager`` aside): anything else would silently run the old settings."""
     out, agent = args.out, learner.agent
-    ran = [source.agent.env_id for source in learner.sources]
+    ran = [source.agent.env_id for source in getattr(learner, "sources", [learner])]  # BC: one
     asked = [envs.resolve_env_id(name) for name in args.env.split(",")]
     if ran != asked or agent.seeds != list(args.seeds):
         raise UsageError(
@@ -215,19 +218,23 @@ def held_out(
     args, learner: RewardLearner, member: int, agent, demos: Demonstrations
 ) -> dict[str, Any]:
     """Member's final agent (``agent``: its source's) on fresh episodes of its environment:
-    the correlation of its learned reward with the true one, its return and its fraction of
-    the demonstrations' (each episode's) mean return."""
+    the correlation of its learned reward with the true one (None for a method that learns
+    none), its return and its fraction of the demonstrations' (each episode's) mean return."""
     expert_return = float(demos.rewards.sum(-1).mean())  # the dataset's, per episode
     scores = score(
         agent.policy(member),
-        [learner.reward_net(member)],
+        [learner.reward_net(member)] if learner.learns_reward else [],
         agent.env_id,
         episodes=args.held_out_episodes,
         seed=HELD_OUT_SEED,
     )
     held_out_return = float(scores.true_rewards.sum() / args.held_out_episodes)
     return {
-        "held_out_correlation": step_correlation(scores.true_rewards, scores.learned_rewards[0]),
+        "held_out_correlation": (
+            step_correlation(scores.true_rewards, scores.learned_rewards[0])
+            if learner.learns_reward
+            else None
+        ),
         "held_out_states": len(scores.true_rewards),
         "held_out_return": held_out_return,
         "fraction_of_expert": held_out_return / expert_return,
@@ -261,6 +268,8 @@ def main(args) -> int:
         print(f"resuming at iteration {learner.iteration}", file=sys.stderr)
     else:
         names = args.env.split(",")
+        if len(names) > 1 and not getattr(method, "multi_source", False):
+            raise UsageError(f"--method {method.method} learns from one --env at a time")
         try:  # checks the demonstrations against the env before anything is written
             learner = method(names if len(names) > 1 else args.env, demos, args.seeds, config)
         except ValueError as error:
@@ -286,41 +295,49 @@ def main(args) -> int:
     )
     registry, results = Registry(), []
     demo_sets = demos if isinstance(demos, list) else [demos]
-    where = "_and_".join(source.agent.env_id.split("/")[-1] for source in learner.sources)
+    sources = learner.sources if method.learns_reward else [learner]  # BC: its own agent
+    where = "_and_".join(source.agent.env_id.split("/")[-1] for source in sources)
     for member, seed in enumerate(learner.agent.seeds):
         # each source's final agent in its own environment (one source: the learner's agent)
         measured = [
             held_out(args, learner, member, source.agent, d)
-            for source, d in zip(learner.sources, demo_sets, strict=True)
+            for source, d in zip(sources, demo_sets, strict=True)
         ]
-        name = args.name or f"{method.method}-{where}-seed{seed}"
-        correlation = float(np.mean([m["held_out_correlation"] for m in measured]))
-        artifact = learner.export(
-            registry, name, member=member, metrics={"held_out_correlation": correlation}
-        )
+        reward = None
+        if method.learns_reward:
+            name = args.name or f"{method.method}-{where}-seed{seed}"
+            correlation = float(np.mean([m["held_out_correlation"] for m in measured]))
+            reward = learner.export(
+                registry, name, member=member, metrics={"held_out_correlation": correlation}
+            ).ref
         if len(measured) == 1:
-            entry = {"seed": seed, "reward": artifact.ref, **measured[0]}
+            entry = {"seed": seed, "reward": reward, **measured[0]}
             del entry["expert_return"]  # the run's, below
         else:  # the means over the sources, and each source's
             entry = {
                 "seed": seed,
-                "reward": artifact.ref,
+                "reward": reward,
                 **{
                     key: float(np.mean([m[key] for m in measured]))
                     for key in ("held_out_correlation", "held_out_return", "fraction_of_expert")
                 },
                 "sources": [
                     {"env_id": source.agent.env_id, **m}
-                    for source, m in zip(learner.sources, measured, strict=True)
+                    for source, m in zip(sources, measured, strict=True)
                 ],
             }
         results.append(entry)
-        for source, m in zip(learner.sources, measured, strict=True):
+        for source, m in zip(sources, measured, strict=True):
+            agreement = (
+                f"{reward}, correlation with the true reward on {m['held_out_states']} held-out "
+                f"agent states: {m['held_out_correlation']:.3f}; "
+                if reward
+                else ""
+            )
             print(
-                f"seed {seed}: {artifact.ref}, correlation with the true reward on "
-                f"{m['held_out_states']} held-out agent states"
-                + (f" of {source.agent.env_id}" if len(measured) > 1 else "")
-                + f": {m['held_out_correlation']:.3f}; return {m['held_out_return']:.1f}, "
+                f"seed {seed}"
+                + (f" in {source.agent.env_id}" if len(measured) > 1 else "")
+                + f": {agreement}return {m['held_out_return']:.1f}, "
                 f"{m['fraction_of_expert']:.2f} of the expert's {m['expert_return']:.1f}"
             )
     expert_return = float(np.mean([d.rewards.sum(-1).mean() for d in demo_sets]))
@@ -330,15 +347,15 @@ def main(args) -> int:
             "command": shlex.join(["python", "-m", "transfer.irl", *sys.argv[1:]]),
             "env_id": learner.agent.env_id,
             **(
-                {"sources": [source.agent.env_id for source in learner.sources]}
-                if len(learner.sources) > 1
-                else {}
+                {"sources": [source.agent.env_id for source in sources]} if len(sources) > 1 else {}
             ),
             "iterations": learner.iteration,
-            "inputs": learner.spec.inputs,
+            "inputs": learner.spec.inputs if method.learns_reward else None,
             "results": results,
-            "mean_held_out_correlation": float(
-                np.mean([r["held_out_correlation"] for r in results])
+            "mean_held_out_correlation": (
+                float(np.mean([r["held_out_correlation"] for r in results]))
+                if method.learns_reward
+                else None
             ),
             "expert_return": expert_return,  # several sources: the mean of theirs
             "mean_fraction_of_expert": float(np.mean([r["fraction_of_expert"] for r in results])),

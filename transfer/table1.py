@@ -110,10 +110,6 @@ def load_spec(path: Path) -> Spec:
     for table in document.get("methods", []):
         _keys(table, METHOD_KEYS, f"{path}: method {table.get('name', '?')}")
         chosen = method_class(table.get("method", table["name"]))
-        if not chosen.learns_reward:
-            raise Table1Error(
-                f"{path}: method {table['name']}: transfer.irl runs reward learners only"
-            )
         methods.append(
             Column(
                 table["name"], chosen.method, table.get("label", chosen.label), table.get("set", {})
