@@ -264,6 +264,104 @@ def train_and_evaluate(
     return result
 
 
+#: What a learner stage does after each iteration: one job per callback, called in order.
+Job = Callable[[Learner, dict[str, Any]], None]
+
+
+def _due(learner: Learner, cfg, every: int) -> bool:
+    return learner.iteration % every == 0 or learner.iteration == cfg.learner.iterations
+
+
+def log_metrics(run: Run, stage: str, method: str) -> Job:
+    """Each iteration's metrics, to the run's log."""
+
+    def job(learner: Learner, metrics: dict[str, Any]) -> None:
+        run.log({"stage": stage, "event": "learner", "method": method, **metrics})
+
+    return job
+
+
+def heatmap_job(cfg, heatmaps: Callable[[Learner], None]) -> Job:
+    """The learned reward's heatmaps at the first iteration and at every evaluation's."""
+
+    def job(learner: Learner, metrics: dict[str, Any]) -> None:
+        if learner.iteration == 1 or _due(learner, cfg, cfg.schedule.irl_eval_every):
+            heatmaps(learner)
+
+    return job
+
+
+def record_job(cfg, folder: Path, env: str, method: str, learns_reward: bool) -> Job:
+    """Every ``irl_record_every`` iterations an agent episode to MCAP, with the learned reward
+    beside the true one where there is one."""
+
+    def job(learner: Learner, metrics: dict[str, Any]) -> None:
+        if not _due(learner, cfg, cfg.schedule.irl_record_every):
+            return
+        net = learner.reward_net(0) if learns_reward else None
+        with TrajectoryWriter(
+            folder / "samples" / f"iteration-{learner.iteration}.mcap",
+            learner.agent.env_id,
+            seed=cfg.seeds[0],
+            policy=f"{method} agent (stochastic)",
+            iteration=learner.iteration,
+        ) as recorder:
+            policy = learner.agent.policy(0)
+            rng = seeding.rng(cfg.seeds[0], Stream.RECORD_NOISE, learner.iteration)
+            evaluate(
+                lambda o: policy(o, deterministic=False, rng=rng),
+                env,
+                1,
+                seed=RECORD_SEED,
+                recorder=recorder,
+                learned_reward=recorded_reward(net) if net else None,
+            )
+
+    return job
+
+
+def evaluation_job(run: Run, stage: str, evaluate_env: str | list[str], curve: list) -> Job:
+    """Every ``irl_eval_every`` iterations a point of the learner's curve (the last one with
+    the final evaluation's episodes)."""
+    cfg = run.config
+
+    def job(learner: Learner, metrics: dict[str, Any]) -> None:
+        if not _due(learner, cfg, cfg.schedule.irl_eval_every):
+            return
+        last = learner.iteration == cfg.learner.iterations
+        episodes = cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes
+        point = {
+            "iteration": learner.iteration,
+            "step": learner.agent.steps,
+            **evaluate_learner(learner, evaluate_env, episodes),
+        }
+        curve.append(point)
+        run.log({"stage": stage, "event": "evaluation", **point})
+
+    return job
+
+
+def checkpoint_job(run: Run, folder: Path, curve: list) -> Job:
+    """Every ``irl_checkpoint_every`` iterations a checkpoint with the curve so far (the last
+    one without the replay buffer), and the run's wall time."""
+    cfg = run.config
+
+    def job(learner: Learner, metrics: dict[str, Any]) -> None:
+        if not _due(learner, cfg, cfg.schedule.irl_checkpoint_every):
+            return
+        last = learner.iteration == cfg.learner.iterations
+
+        def write(checkpoint: Path) -> None:
+            learner.save(checkpoint, with_buffer=not last)
+            storage.atomic_write_json(checkpoint / "curve.json", curve)
+            mark_log(checkpoint, run.log_path)
+
+        write_checkpoint(folder / "checkpoints", f"iteration-{learner.iteration}", write, run.say)
+        run.wall_time()
+
+    return job
+
+
 def learner_stage(
     run: Run,
     stage: str,
@@ -300,57 +398,17 @@ def learner_stage(
         else None
     )
     first_env = env if isinstance(env, str) else env[0]
+    jobs = [
+        log_metrics(run, stage, method.method),
+        *([heatmap_job(cfg, heatmaps)] if heatmaps else []),
+        record_job(cfg, folder, first_env, method.method, method.learns_reward),
+        *([evaluation_job(run, stage, evaluate_env, curve)] if evaluate_env else []),
+        checkpoint_job(run, folder, curve),  # last: it saves the curve the evaluation extended
+    ]
 
     def after(learner: Learner, metrics: dict[str, Any]) -> None:
-        run.log({"stage": stage, "event": "learner", "method": method.method, **metrics})
-        last = learner.iteration == cfg.learner.iterations
-        if heatmaps and (
-            learner.iteration % cfg.schedule.irl_eval_every == 0 or last or learner.iteration == 1
-        ):
-            heatmaps(learner)
-        if learner.iteration % cfg.schedule.irl_record_every == 0 or last:
-            # an agent episode, with the learned reward where there is one
-            net = learner.reward_net(0) if method.learns_reward else None
-            with TrajectoryWriter(
-                folder / "samples" / f"iteration-{learner.iteration}.mcap",
-                learner.agent.env_id,
-                seed=cfg.seeds[0],
-                policy=f"{method.method} agent (stochastic)",
-                iteration=learner.iteration,
-            ) as recorder:
-                policy = learner.agent.policy(0)
-                rng = seeding.rng(cfg.seeds[0], Stream.RECORD_NOISE, learner.iteration)
-                evaluate(
-                    lambda o: policy(o, deterministic=False, rng=rng),
-                    first_env,
-                    1,
-                    seed=RECORD_SEED,
-                    recorder=recorder,
-                    learned_reward=recorded_reward(net) if net else None,
-                )
-        if evaluate_env and (learner.iteration % cfg.schedule.irl_eval_every == 0 or last):
-            point = {
-                "iteration": learner.iteration,
-                "step": learner.agent.steps,
-                **evaluate_learner(
-                    learner,
-                    evaluate_env,
-                    cfg.schedule.eval_episodes if last else cfg.schedule.curve_episodes,
-                ),
-            }
-            curve.append(point)
-            run.log({"stage": stage, "event": "evaluation", **point})
-        if learner.iteration % cfg.schedule.irl_checkpoint_every == 0 or last:
-
-            def write(checkpoint: Path) -> None:
-                learner.save(checkpoint, with_buffer=not last)
-                storage.atomic_write_json(checkpoint / "curve.json", curve)
-                mark_log(checkpoint, run.log_path)
-
-            write_checkpoint(
-                folder / "checkpoints", f"iteration-{learner.iteration}", write, run.say
-            )
-            run.wall_time()
+        for job in jobs:
+            job(learner, metrics)
 
     learner.learn(
         cfg.learner.iterations - learner.iteration, progress=run.progress, on_iteration=after
