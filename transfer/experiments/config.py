@@ -49,12 +49,16 @@ FRESH_SEEDS = (200, 201, 202, 203, 204, 205)
 #: A third untouched pool, for the final table of the defaults chosen after the first of the
 #: fresh pool's runs: a diagnosis of its seeds 200-201 pointed at the features later chosen.
 FINAL_SEEDS = (300, 301, 302, 303, 304, 305)
+#: Untouched until the new tasks' final tables (the matrix, the rewards of several sources, the
+#: maze), each run once with the settings chosen on the tuning seeds.
+NEW_TASKS_SEEDS = (400, 401, 402, 403, 404, 405)
 #: Every pool by name: a table never merges rows of different pools.
 SEED_POOLS = {
     "tuning": TUNING_SEEDS,
     "held-out": HELD_OUT_SEEDS,
     "fresh": FRESH_SEEDS,
     "final": FINAL_SEEDS,
+    "new-tasks": NEW_TASKS_SEEDS,
 }
 
 #: The paper's Table 2 ground truth: SAC on the true reward in Disabled-Ant (each method's own
