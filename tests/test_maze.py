@@ -245,3 +245,14 @@ def test_above_the_floor_a_better_return_scores_higher_even_when_returns_are_neg
     assert ratio_summary([0, 1, 2], truth, truth, floor=floor).ratio == pytest.approx(1.0)
     assert near.method == [-10.0] * 3 and near.floor == floor  # returns kept as measured
     assert envs.score_floor("disabled_ant") == 0.0  # the ants keep the paper's plain ratio
+
+
+def test_the_source_agents_fraction_of_the_expert_is_taken_above_the_floor_too() -> None:
+    from transfer.experiments.report import source_note
+
+    floor = envs.score_floor("maze_left")
+    source = {"env": envs.SHORT_NAMES["maze_left"], "expert_return": -4.3}
+    source["final"] = {"deterministic": [-10.0, -4.3]}
+    note = source_note(source, "ML-IRL", [0, 1])
+    below = (-10.0 - floor) / (-4.3 - floor)
+    assert f"per seed 0 {below:.2f}, 1 1.00" in note and below < 1  # a worse agent is below 1

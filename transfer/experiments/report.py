@@ -222,14 +222,18 @@ def write_report(
 
 def source_note(source: dict[str, Any], method_label: str, seeds: list[int]) -> str:
     """Table 1's measure: the method's own agent in the source environment, as a fraction of
-    the expert's return there (the mean return of the demonstrations it learned from)."""
+    the expert's return there (the mean return of the demonstrations it learned from), both
+    above the source's score floor where it declares one (``envs.score_floor``)."""
     returns = np.asarray(source["final"]["deterministic"], dtype=float)
-    fractions = returns / source["expert_return"]
+    floor = envs.score_floor(source["env"])
+    fractions = (returns - floor) / (source["expert_return"] - floor)
     per_seed = ", ".join(f"{s} {f:.2f}" for s, f in zip(seeds, fractions, strict=True))
     return (
         f"In {source['env']} itself, {method_label}'s agent ended at {returns.mean():.1f} +- "
         f"{returns.std():.1f} (deterministic policy): **{fractions.mean():.2f} of the expert's "
-        f"return** ({source['expert_return']:.1f}, the demonstrations'); per seed {per_seed}."
+        f"return** ({source['expert_return']:.1f}, the demonstrations'"
+        + (f"; both above random actions' {floor:.1f}" if floor else "")
+        + f"); per seed {per_seed}."
     )
 
 
