@@ -125,3 +125,18 @@ def test_a_matrix_from_the_reward_command_trains_each_cell_in_its_destination(
     assert (
         again.returncode == 0 and "4 of 4 runs finished" in again.stdout
     )  # resumed: nothing redone
+
+
+def test_the_committed_ground_truths_are_found_by_the_present_code() -> None:
+    """Every baseline the committed matrix computed is the one its truth cells' settings key
+    today: a new SAC setting at its default must not send a rerun to compute them again."""
+    from transfer.experiments.baselines import baseline_key
+    from transfer.experiments.config import config_from_json
+
+    cells = ROOT / "results" / "new-tasks" / "matrix-ant-quick" / "cells"
+    keys = set()
+    for truth in (p for p in cells.glob("truth-*-seeds*") if p.is_dir()):
+        config = config_from_json(json.loads((truth / "config.json").read_text()))
+        keys.add(baseline_key(config, config.dst))
+    committed = {p.name for p in (cells / "baselines").iterdir() if p.is_dir()}
+    assert committed and committed <= keys

@@ -31,6 +31,11 @@ from transfer.experiments.stages import train_and_evaluate
 BASELINE_FORMAT = 2
 
 
+#: SAC settings added after baselines were first keyed, left out of the key at their default
+#: (what every earlier baseline ran), so that the committed baselines are still found.
+LATER_SAC_SETTINGS = {"update_every": 1}
+
+
 def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
     """What the ground-truth baseline depends on: the destination, seeds, the destination
     SAC's settings, threads, the steps and evaluations of the schedule, ``BASELINE_FORMAT``;
@@ -39,7 +44,11 @@ def baseline_inputs(cfg: PipelineConfig, env: str) -> dict[str, Any]:
     return {
         "env": envs.resolve_env_id(env),
         "seeds": cfg.seeds,
-        "sac": asdict(cfg.sac),
+        "sac": {
+            k: v
+            for k, v in asdict(cfg.sac).items()
+            if k not in LATER_SAC_SETTINGS or v != LATER_SAC_SETTINGS[k]
+        },
         "threads": cfg.threads,
         "steps": schedule.transfer_steps,
         "eval_every": schedule.eval_every,
