@@ -323,9 +323,11 @@ def test_killed_sweep_resumes_its_runs_without_redoing_finished_stages(
 
 def test_status_piped_into_a_reader_that_leaves_stops_without_a_traceback() -> None:
     folder = ROOT / "results" / "table2-paper" / "sharpening"
+    buffered = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     child = subprocess.Popen(
         [sys.executable, "-m", "transfer.sweep", "status", str(folder)],
         cwd=ROOT,
+        env=buffered,  # as a pipe's stdout is by default: written at the end, or at exit
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )

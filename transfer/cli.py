@@ -208,7 +208,9 @@ def run(main, parser: ArgumentParser, argv: list[str] | None = None) -> int:
         and getattr(args, action.dest, None) != action.default
     }
     try:
-        return main(args) or 0
+        code = main(args) or 0
+        sys.stdout.flush()  # a reader that left shows here, not at exit (buffered stdout)
+        return code
     except INPUT_ERRORS as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         return 2
